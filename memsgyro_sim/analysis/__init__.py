@@ -1,0 +1,1 @@
+"""Modal analysis, pull-in, noise budget, Allan deviation and sweeps."""

@@ -1,0 +1,1 @@
+"""Device description and the 6-DOF equations of motion; pure numpy/scipy, no ROS."""
