@@ -1,0 +1,51 @@
+"""Static equilibrium and linearisation of the full nonlinear equations about it."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from memsgyro_sim.model.dynamics import Dynamics
+
+ZERO3 = np.zeros(3)
+
+
+def state_scales(dyn: Dynamics) -> np.ndarray:
+    """Typical magnitudes of the 12 states, for finite differences and solver scaling.
+
+    Positions: the static deflection 1e-3 of the smallest gap (or 1e-9 m, 1e-6 rad); rates:
+    those times the highest natural frequency.
+    """
+    gaps = dyn.model.electrodes.gap
+    lin = 1e-3 * gaps.min() if gaps.size else 1e-9
+    ang = lin / max(np.abs(dyn.model.el_rho).max(), 1e-6)
+    fn, _ = dyn.model.undamped_modes()
+    w = 2 * np.pi * max(fn.max(), 1.0)
+    pos = np.r_[np.full(3, ang), np.full(3, lin)]
+    return np.r_[pos, pos * w]
+
+
+def static_equilibrium(dyn: Dynamics, volts=None, a_frame=ZERO3, w_frame=ZERO3, x0=None):
+    """Positions X with zero acceleration at rest in the frame (constant W_F, zero G_F)."""
+    s = state_scales(dyn)[:6]
+    acc_scale = np.abs(dyn.model.linear_system()[6:, :6]).max(axis=1) * s.max()
+
+    def resid(xs):
+        y = np.r_[xs * s, np.zeros(6)]
+        return dyn(y, volts, a_frame, w_frame, ZERO3)[6:] / acc_scale
+
+    guess = np.zeros(6) if x0 is None else np.asarray(x0) / s
+    sol = least_squares(resid, guess, xtol=1e-15, ftol=1e-15, gtol=1e-15, method='lm')
+    return sol.x * s, float(np.abs(sol.fun).max())
+
+
+def jacobian(dyn: Dynamics, y0: np.ndarray, volts=None, a_frame=ZERO3, w_frame=ZERO3):
+    """d(dy/dt)/dy at y0 by central differences scaled to each state's magnitude."""
+    s = state_scales(dyn) * 1e-3
+    J = np.zeros((12, 12))
+    for j in range(12):
+        e = np.zeros(12)
+        e[j] = s[j]
+        J[:, j] = (dyn(y0 + e, volts, a_frame, w_frame) - dyn(y0 - e, volts, a_frame,
+                                                              w_frame)) / (2 * s[j])
+    return J
