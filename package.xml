@@ -23,6 +23,7 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-pydantic</exec_depend>
   <!--
     Runtime dependencies with no rosdep key checked; install them with pip
     (they are in setup.py install_requires):

@@ -44,6 +44,7 @@ setup(
         'pandas',
         'pyarrow',
         'numba',
+        'pydantic>=2',
         'tqdm',
     ],
     zip_safe=False,
