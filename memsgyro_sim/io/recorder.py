@@ -180,8 +180,11 @@ class McapRecorder:
         self._written = 0
         self._bytes = 0
         self._dropped = 0
-        self._unflushed = 0          # messages accepted since the last successful flush
-        self._pending_since: Optional[float] = None  # monotonic time of the oldest of them
+        # Messages not yet handed to the OS (lost on a crash or an I/O error).
+        self._unflushed = 0
+        # Monotonic time of the oldest message not yet fsynced in a complete chunk: the
+        # time-based flush is due flush_interval_s after it.
+        self._pending_since: Optional[float] = None
         self._file_bytes = 0
         self._chunks_flushed = 0
         self._last_flush_wall: Optional[float] = None
@@ -319,9 +322,15 @@ class McapRecorder:
                 return data
             try:
                 info.sequence += 1
+                position = self._fh.tell()
                 self._writer.add_message(channel_id=info.channel_id, log_time=log_time_ns,
                                          data=data, publish_time=publish_time_ns,
                                          sequence=info.sequence)
+                chunk_written = self._fh.tell() != position
+                if chunk_written:
+                    # The Writer closed a chunk on size (this message included): push it to
+                    # the OS now, so it survives a crash and the counters know it is out.
+                    self._fh.flush()
             except OSError as exc:
                 # The size-triggered chunk write failed: this message and the unflushed
                 # ones are lost.
@@ -331,7 +340,7 @@ class McapRecorder:
             info.count += 1
             self._written += 1
             self._bytes += len(data)
-            self._unflushed += 1
+            self._unflushed = 0 if chunk_written else self._unflushed + 1
             self._start_ns = log_time_ns if self._start_ns is None else min(
                 self._start_ns, log_time_ns)
             self._end_ns = log_time_ns if self._end_ns is None else max(
