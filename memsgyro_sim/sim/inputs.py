@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from memsgyro_sim.sim.waveforms import Constant, Sine, Waveform
+from memsgyro_sim.sim.waveforms import Constant, Waveform
 
 ZERO3 = (Constant(0.0), Constant(0.0), Constant(0.0))
 
@@ -16,8 +16,7 @@ class Inputs:
     """Voltage per source [V] and frame acceleration [m/s^2] / angular rate [rad/s] per axis.
 
     The frame's angular acceleration G_F is the time derivative of its rate, taken
-    analytically for sines and as zero elsewhere (steps are impulses the integrator sees as
-    a jump in W_F at a breakpoint).
+    analytically from each waveform (a step is a jump in W_F at a breakpoint).
     """
 
     sources: list[str]
@@ -41,7 +40,7 @@ class Inputs:
         """(a_F, W_F, G_F) at time t, frame axes."""
         a = np.array([w(t) for w in self.frame_acceleration])
         w = np.array([w(t) for w in self.frame_rate])
-        g = np.array([_derivative(wf, t) for wf in self.frame_rate])
+        g = np.array([wf.derivative(t) for wf in self.frame_rate])
         return a, w, g
 
     def breakpoints(self, t0: float, t1: float) -> list[float]:
@@ -51,9 +50,3 @@ class Inputs:
             pts.update(w.breakpoints(t0, t1))
         return sorted(pts)
 
-
-def _derivative(w: Waveform, t: float) -> float:
-    if isinstance(w, Sine):
-        return w.amplitude * 2 * np.pi * w.frequency * np.cos(
-            2 * np.pi * w.frequency * t + np.radians(w.phase_deg))
-    return 0.0

@@ -1,8 +1,8 @@
 """Voltage and rate waveforms: constant, step, sine and square wave (with duty cycle).
 
-Each waveform is a function of time [s] and lists its discontinuities so a fixed-step
-integrator can land a step exactly on them. Text form, for the command line:
-`5`, `const:5`, `step:V0:V1:T`, `sine:OFFSET:AMP:FREQ[:PHASE_DEG]`,
+Each waveform is a function of time [s] with its derivative (zero across jumps), and
+lists its discontinuities so a fixed-step integrator can land a step exactly on them. Text form, for the command line:
+`5`, `const:5`, `step:V0:V1:T`, `ramp:V0:V1:T0:T1`, `sine:OFFSET:AMP:FREQ[:PHASE_DEG]`,
 `square:LOW:HIGH:FREQ:DUTY[:DELAY]`.
 """
 
@@ -21,6 +21,9 @@ class Constant:
     def __call__(self, t: float) -> float:
         return self.value
 
+    def derivative(self, t: float) -> float:
+        return 0.0
+
     def breakpoints(self, t0: float, t1: float) -> list[float]:
         return []
 
@@ -34,8 +37,38 @@ class Step:
     def __call__(self, t: float) -> float:
         return self.after if t >= self.time else self.before
 
+    def derivative(self, t: float) -> float:
+        return 0.0
+
     def breakpoints(self, t0: float, t1: float) -> list[float]:
         return [self.time] if t0 < self.time < t1 else []
+
+
+@dataclass(frozen=True)
+class Ramp:
+    """before until t0, a straight line to after at t1, then after."""
+
+    before: float
+    after: float
+    t0: float
+    t1: float
+
+    def __post_init__(self):
+        if not self.t1 > self.t0:
+            raise ValueError(f'ramp needs t1 > t0, got {self.t0}, {self.t1}')
+
+    def __call__(self, t: float) -> float:
+        if t <= self.t0:
+            return self.before
+        if t >= self.t1:
+            return self.after
+        return self.before + (self.after - self.before) * (t - self.t0) / (self.t1 - self.t0)
+
+    def derivative(self, t: float) -> float:
+        return (self.after - self.before) / (self.t1 - self.t0) if self.t0 < t < self.t1 else 0.0
+
+    def breakpoints(self, t0: float, t1: float) -> list[float]:
+        return [b for b in (self.t0, self.t1) if t0 < b < t1]
 
 
 @dataclass(frozen=True)
@@ -50,6 +83,10 @@ class Sine:
     def __call__(self, t: float) -> float:
         return self.offset + self.amplitude * math.sin(2 * math.pi * self.frequency * t
                                                        + math.radians(self.phase_deg))
+
+    def derivative(self, t: float) -> float:
+        w = 2 * math.pi * self.frequency
+        return self.amplitude * w * math.cos(w * t + math.radians(self.phase_deg))
 
     def breakpoints(self, t0: float, t1: float) -> list[float]:
         return []
@@ -77,6 +114,9 @@ class Square:
         phase = ((t - self.delay) * self.frequency) % 1.0
         return self.high if phase < self.duty else self.low
 
+    def derivative(self, t: float) -> float:
+        return 0.0
+
     def breakpoints(self, t0: float, t1: float) -> list[float]:
         T = 1.0 / self.frequency
         k0 = math.floor((max(t0, self.delay) - self.delay) / T)
@@ -92,15 +132,17 @@ class Square:
             k += 1
 
 
-Waveform = Constant | Step | Sine | Square
+Waveform = Constant | Step | Ramp | Sine | Square
 
-_KINDS = {'const': (Constant, 1, 1), 'step': (Step, 3, 3), 'sine': (Sine, 3, 4),
+_KINDS = {'const': (Constant, 1, 1), 'step': (Step, 3, 3), 'ramp': (Ramp, 4, 4),
+          'sine': (Sine, 3, 4),
           'square': (Square, 4, 5)}
 
 
 def parse_waveform(text: str) -> Waveform:
     """Parse the text form; raise ValueError with the accepted forms on bad input."""
-    forms = 'V | const:V | step:V0:V1:T | sine:OFF:AMP:F[:PHASE_DEG] | square:LO:HI:F:DUTY[:DELAY]'
+    forms = ('V | const:V | step:V0:V1:T | ramp:V0:V1:T0:T1 | sine:OFF:AMP:F[:PHASE_DEG] | '
+             'square:LO:HI:F:DUTY[:DELAY]')
     parts = text.strip().split(':')
     try:
         if len(parts) == 1:
