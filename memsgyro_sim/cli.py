@@ -1,0 +1,360 @@
+"""The `memsgyro` command line: modes, pull-in, time runs, the decay experiment, the device format.
+
+Each subcommand parses its arguments, calls the analysis module that does the work and
+prints the result: an aligned table by default, JSON with `--json`. Bad input (an unknown
+device, a malformed device file, a bad waveform, an unknown source or electrode) prints one
+line to stderr and exits with status 2; a run that ends in pull-in exits with status 1.
+
+    memsgyro modes [--device D] [--frame-rate WX WY WZ] [--voltage SOURCE=V ...] [--json]
+    memsgyro pullin [--device D] --electrode NAME [--method static|dynamic] [--json]
+    memsgyro simulate [--device D] --duration S [--voltage SOURCE=WAVEFORM ...]
+                      [--frame-rate WX WY WZ] [--dt S] --out FILE.npz|FILE.csv [--json]
+    memsgyro decay [--device D] [--voltage V] [--json]
+    memsgyro device-format
+    memsgyro demo
+
+The physics modules are imported inside the subcommands so that `memsgyro --help` does not
+wait for the compiled kernels.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Callable, Optional, Sequence, TextIO
+
+DEFAULT_DEVICE = 'midos_gyro'
+DECAY_DEVICE = 'torsion_resonator'
+STATE_NAMES = ('theta1', 'theta2', 'theta3', 'x', 'y', 'z')
+STATE_UNITS = ('rad', 'rad', 'rad', 'm', 'm', 'm')
+
+
+class UsageError(ValueError):
+    """Bad command-line input found after parsing (e.g. NAME=VALUE without '=')."""
+
+
+# --- output helpers -------------------------------------------------------------------------
+
+def _cell(v) -> str:
+    if isinstance(v, float):
+        return f'{v:.6g}'
+    return '' if v is None else str(v)
+
+
+def print_table(headers: Sequence[str], rows: Sequence[Sequence], out: TextIO = None,
+                title: str = '') -> None:
+    """Columns aligned to their widest cell; numbers right-aligned, text left-aligned."""
+    out = sys.stdout if out is None else out
+    cells = [[_cell(v) for v in r] for r in rows]
+    widths = [max([len(h)] + [len(r[i]) for r in cells]) for i, h in enumerate(headers)]
+    numeric = [bool(rows) and all(isinstance(r[i], (int, float)) and not isinstance(r[i], bool)
+                                  for r in rows) for i in range(len(headers))]
+
+    def line(vals):
+        return '  '.join(v.rjust(w) if num else v.ljust(w)
+                         for v, w, num in zip(vals, widths, numeric)).rstrip()
+
+    if title:
+        print(title, file=out)
+    print(line(headers), file=out)
+    print('  '.join('-' * w for w in widths), file=out)
+    for r in cells:
+        print(line(r), file=out)
+
+
+def _jsonable(obj):
+    """JSON-safe copy: non-finite floats become null (e.g. Q of an undamped mode)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    return obj
+
+
+def print_json(obj, out: TextIO = None) -> None:
+    print(json.dumps(_jsonable(obj), indent=2, allow_nan=False),
+          file=sys.stdout if out is None else out)
+
+
+# --- shared argument handling ---------------------------------------------------------------
+
+def _pairs(items: Optional[Sequence[str]], what: str) -> dict[str, str]:
+    """['NAME=VALUE', ...] -> {NAME: VALUE}."""
+    out = {}
+    for item in items or []:
+        name, sep, value = item.partition('=')
+        if not sep or not name or not value:
+            raise UsageError(f'{what} must look like NAME=VALUE, got {item!r}')
+        if name in out:
+            raise UsageError(f'{what} {name!r} given twice')
+        out[name] = value
+    return out
+
+
+def _load(device: str):
+    """(Device, DeviceModel, Dynamics) for a bundled name or a path."""
+    from memsgyro_sim.model.assembly import DeviceModel
+    from memsgyro_sim.model.device import load_device
+    from memsgyro_sim.model.dynamics import Dynamics
+    dev = load_device(device)
+    model = DeviceModel.from_device(dev)
+    return dev, model, Dynamics(model)
+
+
+def _dc_volts(model, items):
+    """--voltage SOURCE=V pairs -> the kernel's per-source voltage vector [V]."""
+    import numpy as np
+    volts = np.zeros(len(model.source_names))
+    for name, text in _pairs(items, '--voltage').items():
+        try:
+            v = float(text)
+        except ValueError:
+            raise UsageError(f'--voltage {name}={text}: a DC voltage in volts expected') from None
+        if not math.isfinite(v):
+            raise UsageError(f'--voltage {name}={text}: must be finite')
+        volts[model.source_index(name)] = v
+    return volts
+
+
+# --- subcommands ----------------------------------------------------------------------------
+
+def cmd_modes(args) -> int:
+    import numpy as np
+
+    from memsgyro_sim.analysis.modes import modes
+    dev, model, dyn = _load(args.device)
+    volts = _dc_volts(model, args.voltage)
+    w = np.zeros(3) if args.frame_rate is None else np.asarray(args.frame_rate, float)
+    found, _ = modes(dyn, volts, w, np.zeros(3))
+    keys = ('frequency_hz', 'damping_ratio', 'q', 'dominant_dof')
+    result = {'device': dev.name, 'modes': [{k: m.to_dict()[k] for k in keys} for m in found]}
+    if args.json:
+        print_json(result)
+    else:
+        print_table(('mode', 'frequency_hz', 'damping_ratio', 'q', 'dominant_dof'),
+                    [(i + 1, m['frequency_hz'], m['damping_ratio'], m['q'], m['dominant_dof'])
+                     for i, m in enumerate(result['modes'])],
+                    title=f'modes of {dev.name}')
+    return 0
+
+
+def cmd_pullin(args) -> int:
+    from memsgyro_sim.analysis.pullin import dynamic_pullin, static_pullin
+    dev, model, dyn = _load(args.device)
+    if args.electrode not in model.electrode_sources():
+        raise UsageError(f'no electrode {args.electrode!r}; {dev.name} has '
+                         f'{sorted(model.electrode_sources())}')
+    run = static_pullin if args.method == 'static' else dynamic_pullin
+    result = {**run(dyn, args.electrode).to_dict(), 'device': dev.name}
+    if args.json:
+        print_json(result)
+    else:
+        unit = 'rad' if result['dof'].startswith('theta') else 'm'
+        print_table(('quantity', 'value', 'unit'),
+                    [('voltage_v', result['voltage_v'], 'V'),
+                     ('dof', result['dof'], ''),
+                     ('displacement', result['displacement'], unit),
+                     ('method', result['method'], ''),
+                     ('electrode', result['electrode'], '')],
+                    title=f'pull-in of {dev.name}, electrode {result["electrode"]}')
+    return 0
+
+
+def _header() -> list[str]:
+    return ['t'] + list(STATE_NAMES) + [f'{n}_dot' for n in STATE_NAMES]
+
+
+def write_npz(path: Path, t, y) -> None:
+    """Arrays t [s] (n,), y (n, 12) and names (12,) in the state order."""
+    import numpy as np
+    np.savez(path, t=t, y=y, names=np.array(_header()[1:]))
+
+
+def write_csv(path: Path, t, y) -> None:
+    """Header t,theta1,...,z,theta1_dot,...,z_dot; SI units; shortest exact float text."""
+    import numpy as np
+    with open(path, 'w', newline='') as f:
+        f.write(','.join(_header()) + '\n')
+        for row in np.column_stack([t, y]).tolist():
+            f.write(','.join(map(repr, row)) + '\n')
+
+
+# Time-series writers by file suffix; add a format by adding an entry (path, t, y) -> None.
+TIMESERIES_WRITERS: dict[str, Callable] = {'.npz': write_npz, '.csv': write_csv}
+
+
+def _writer(out: str) -> Callable:
+    suffix = Path(out).suffix.lower()
+    if suffix not in TIMESERIES_WRITERS:
+        raise UsageError(f'--out {out}: unknown file type {suffix or "(no suffix)"!r}; '
+                         f'supported: {", ".join(sorted(TIMESERIES_WRITERS))}')
+    return TIMESERIES_WRITERS[suffix]
+
+
+def cmd_simulate(args) -> int:
+    import numpy as np
+
+    from memsgyro_sim.sim.inputs import Inputs
+    from memsgyro_sim.sim.integrator import LawsonRK4
+    from memsgyro_sim.sim.waveforms import parse_waveform
+    writer = _writer(args.out)
+    if not (args.duration > 0 and math.isfinite(args.duration)):
+        raise UsageError(f'--duration must be a positive number of seconds, got {args.duration}')
+    if args.dt is not None and not (args.dt > 0 and math.isfinite(args.dt)):
+        raise UsageError(f'--dt must be a positive number of seconds, got {args.dt}')
+    if args.sample_every < 1:
+        raise UsageError(f'--sample-every must be >= 1, got {args.sample_every}')
+    dev, model, dyn = _load(args.device)
+    waves = {}
+    for name, text in _pairs(args.voltage, '--voltage').items():
+        model.source_index(name)
+        waves[name] = parse_waveform(text)
+    rate = tuple(parse_waveform(w) for w in (args.frame_rate or ('0', '0', '0')))
+    inputs = Inputs(model.source_names, waves, frame_rate=rate)
+    if args.dt is None:
+        # The stepper propagates the linear structure exactly, so any dt is stable; 60
+        # steps per period of the lowest mode resolves the working modes (see decay.py).
+        fn, _ = model.undamped_modes()
+        dt = 1.0 / (60.0 * fn[fn > 0].min())
+    else:
+        dt = args.dt
+    traj = LawsonRK4(dyn, dt).run(inputs, args.duration, sample_every=args.sample_every)
+    out = Path(args.out)
+    writer(out, traj.t, traj.y)
+    names = _header()[1:]
+    peak = np.abs(traj.y).max(axis=0)
+    summary = {'device': dev.name, 'out': str(out), 'samples': int(len(traj.t)),
+               'duration_s': float(traj.t[-1] - traj.t[0]), 'dt_s': float(dt),
+               'max_abs': {n: float(v) for n, v in zip(names, peak)}}
+    if args.json:
+        print_json(summary)
+    else:
+        print(f'{dev.name}: {summary["samples"]} samples over {summary["duration_s"]:.6g} s '
+              f'(dt = {dt:.6g} s) written to {out}')
+        units = list(STATE_UNITS) + [f'{u}/s' for u in STATE_UNITS]
+        print_table(('state', 'max_abs', 'unit'),
+                    [(n, float(v), u) for n, v, u in zip(names, peak, units)])
+    return 0
+
+
+def _decay_table(result) -> None:
+    rows = []
+    for name, measured, paper in result.comparison_rows():
+        rows.append((name, measured, paper, 100.0 * (measured - paper) / paper))
+    print_table(('quantity', 'measured', 'paper', 'deviation_%'), rows,
+                title=f'decay experiment: {result.device}, square:0:{result.voltage_v:g}:'
+                      f'{result.frequency:g}:{result.duty:g} on {result.source!r}, '
+                      f'{result.dof} ring-down (dt = {result.dt_s:.4g} s)')
+
+
+def cmd_decay(args) -> int:
+    from memsgyro_sim.analysis.decay import decay_experiment
+    result = decay_experiment(args.device, voltage=args.voltage, source=args.source)
+    if args.json:
+        print_json(result.to_dict())
+    else:
+        _decay_table(result)
+    return 0
+
+
+def cmd_device_format(args) -> int:
+    try:
+        from memsgyro_sim.model.device_docs import device_format_markdown
+    except ModuleNotFoundError as e:
+        print(f'memsgyro device-format: not available in this build ({e})', file=sys.stderr)
+        return 1
+    print(device_format_markdown())
+    return 0
+
+
+def cmd_demo(args) -> int:
+    """For now: the decay experiment on the bundled torsion resonator."""
+    from memsgyro_sim.analysis.decay import decay_experiment
+    _decay_table(decay_experiment(DECAY_DEVICE))
+    return 0
+
+
+# --- parser and entry point ------------------------------------------------------------------
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog='memsgyro', description='Physics-based virtual MEMS '
+                                'vibratory gyroscope: analyses and time runs of a device.')
+    sub = p.add_subparsers(dest='command', metavar='COMMAND', required=True)
+
+    def add(name, func, help_text, device_default=DEFAULT_DEVICE, json_flag=True):
+        s = sub.add_parser(name, help=help_text, description=help_text)
+        s.set_defaults(func=func)
+        if device_default is not None:
+            s.add_argument('--device', default=device_default,
+                           help=f'bundled device name or YAML path (default {device_default})')
+        if json_flag:
+            s.add_argument('--json', action='store_true', help='machine-readable output')
+        return s
+
+    s = add('modes', cmd_modes, 'natural frequencies, damping ratios and Q about equilibrium')
+    s.add_argument('--frame-rate', nargs=3, type=float, metavar=('WX', 'WY', 'WZ'),
+                   help='constant frame angular rate [rad/s]')
+    s.add_argument('--voltage', action='append', metavar='SOURCE=V',
+                   help='DC voltage of a source [V]; repeatable')
+
+    s = add('pullin', cmd_pullin, 'pull-in voltage and displacement of one electrode')
+    s.add_argument('--electrode', required=True, help='electrode name in the device file')
+    s.add_argument('--method', choices=('static', 'dynamic'), default='static',
+                   help='static: fold of the equilibrium branch; dynamic: the paper\'s '
+                        'successive time runs (slow, ~20 s)')
+
+    s = add('simulate', cmd_simulate, 'integrate the 12 states and write them to a file')
+    s.add_argument('--duration', type=float, required=True, help='simulated time [s]')
+    s.add_argument('--voltage', action='append', metavar='SOURCE=WAVEFORM',
+                   help='waveform of a source: V | const:V | step:V0:V1:T | '
+                        'ramp:V0:V1:T0:T1 | sine:OFF:AMP:F[:PHASE_DEG] | '
+                        'square:LO:HI:F:DUTY[:DELAY]; repeatable')
+    s.add_argument('--frame-rate', nargs=3, metavar=('WX', 'WY', 'WZ'),
+                   help='frame angular rate per axis [rad/s], a number or a waveform each')
+    s.add_argument('--dt', type=float, help='time step [s] (default 1/(60 f_1), f_1 the '
+                                            'lowest natural frequency)')
+    s.add_argument('--sample-every', type=int, default=1, metavar='N',
+                   help='keep every N-th step (default 1)')
+    s.add_argument('--out', required=True,
+                   help=f'output file; type by suffix: {", ".join(sorted(TIMESERIES_WRITERS))}')
+
+    s = add('decay', cmd_decay, 'the seed paper\'s decay experiment (20 Hz, 45 %% square wave '
+                                'kick, ring-down) against the paper', device_default=DECAY_DEVICE)
+    s.add_argument('--voltage', type=float, default=10.0,
+                   help='square-wave high level [V] (default 10: small, linear tilt)')
+    s.add_argument('--source', help='voltage source to drive (default: the only one)')
+
+    add('device-format', cmd_device_format, 'print the device file format (Markdown)',
+        device_default=None, json_flag=False)
+    add('demo', cmd_demo, 'short demonstration (currently: the decay experiment)',
+        device_default=None, json_flag=False)
+    return p
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Run one subcommand; return the exit status (0 ok, 1 run failed, 2 bad input)."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as e:        # --help (0) or an argparse usage error (2)
+        return int(e.code or 0)
+    from memsgyro_sim.model.device import DeviceError
+    from memsgyro_sim.sim.integrator import PullIn
+    try:
+        return args.func(args)
+    except (DeviceError, UsageError, ValueError, KeyError) as e:
+        msg = e.args[0] if isinstance(e, KeyError) and e.args else str(e)
+        print(f'memsgyro {args.command}: error: {msg}', file=sys.stderr)
+        return 2
+    except (PullIn, FloatingPointError) as e:
+        print(f'memsgyro {args.command}: {e}', file=sys.stderr)
+        return 1
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,232 @@
+"""The `memsgyro` command line: each subcommand through main([...]), and the console script."""
+
+import csv
+import json
+import math
+import shutil
+import subprocess
+import sys
+import sysconfig
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from memsgyro_sim.cli import TIMESERIES_WRITERS, main, print_table
+
+STATES = ['theta1', 'theta2', 'theta3', 'x', 'y', 'z']
+HEADER = ['t'] + STATES + [s + '_dot' for s in STATES]
+
+
+def run(capsys, *argv):
+    code = main(list(argv))
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def run_json(capsys, *argv):
+    code, out, err = run(capsys, *argv, '--json')
+    assert code == 0, err
+    return json.loads(out)
+
+
+# --- modes ----------------------------------------------------------------------------------
+
+def test_modes_json(capsys):
+    data = run_json(capsys, 'modes')
+    assert data['device'] == 'midos_gyro'
+    assert len(data['modes']) == 6
+    for m in data['modes']:
+        assert set(m) == {'frequency_hz', 'damping_ratio', 'q', 'dominant_dof'}
+        assert isinstance(m['frequency_hz'], float) and isinstance(m['damping_ratio'], float)
+        assert m['q'] is None or isinstance(m['q'], float)
+        assert m['dominant_dof'] in STATES
+    f = [m['frequency_hz'] for m in data['modes']]
+    assert f == sorted(f)
+    # The seed paper's Table 2 (measured z 1.992 kHz, y 3.224 kHz): the bundled gyro's
+    # two lowest modes are z then y, each within 1 % of the measurement.
+    assert [m['dominant_dof'] for m in data['modes'][:2]] == ['z', 'y']
+    assert f[0] == pytest.approx(1992.0, rel=0.01) and f[1] == pytest.approx(3224.0, rel=0.01)
+
+
+def test_modes_with_voltage_and_rate(capsys):
+    base = run_json(capsys, 'modes', '--device', 'torsion_resonator')
+    biased = run_json(capsys, 'modes', '--device', 'torsion_resonator', '--voltage', 'kick=10',
+                      '--frame-rate', '0', '0', '0')
+    # DC bias softens the torsion mode (electrostatic negative stiffness).
+    assert biased['modes'][0]['frequency_hz'] < base['modes'][0]['frequency_hz']
+
+
+def test_modes_table(capsys):
+    code, out, _ = run(capsys, 'modes', '--device', 'torsion_resonator')
+    assert code == 0
+    lines = out.splitlines()
+    assert lines[1].split() == ['mode', 'frequency_hz', 'damping_ratio', 'q', 'dominant_dof']
+    assert set(lines[2]) <= {'-', ' '}
+    assert len(lines) == 3 + 6 and 'theta1' in lines[3]
+
+
+# --- pull-in --------------------------------------------------------------------------------
+
+def test_pullin_json(capsys):
+    data = run_json(capsys, 'pullin', '--device', 'torsion_actuator', '--electrode', 'outer')
+    assert {'voltage_v', 'dof', 'displacement', 'method', 'electrode', 'device'} <= set(data)
+    assert isinstance(data['voltage_v'], float) and isinstance(data['displacement'], float)
+    assert data['method'] == 'static' and data['electrode'] == 'outer'
+    assert data['device'] == 'torsion_actuator' and data['dof'] == 'theta1'
+    # Design target of the device (seed paper Table 1, analytic): 48 V, 3.1 mrad.
+    assert data['voltage_v'] == pytest.approx(48.0, rel=0.005)
+    assert abs(data['displacement']) == pytest.approx(3.1e-3, rel=0.02)
+
+
+def test_pullin_table(capsys):
+    code, out, _ = run(capsys, 'pullin', '--device', 'torsion_actuator', '--electrode', 'half')
+    assert code == 0
+    assert out.splitlines()[1].split() == ['quantity', 'value', 'unit']
+    assert 'voltage_v' in out and 'static' in out
+
+
+def test_pullin_unknown_electrode(capsys):
+    code, out, err = run(capsys, 'pullin', '--device', 'torsion_actuator', '--electrode', 'nope')
+    assert code == 2 and out == ''
+    assert "no electrode 'nope'" in err and 'outer' in err and 'Traceback' not in err
+
+
+def test_pullin_needs_electrode(capsys):
+    code, _, err = run(capsys, 'pullin')
+    assert code == 2 and '--electrode' in err
+
+
+# --- errors ---------------------------------------------------------------------------------
+
+def test_bad_device_name(capsys):
+    code, out, err = run(capsys, 'modes', '--device', 'no_such_gyro')
+    assert code == 2 and out == ''
+    assert len(err.strip().splitlines()) == 1
+    assert 'no_such_gyro' in err and 'midos_gyro' in err and 'Traceback' not in err
+
+
+def test_bad_device_file(capsys, tmp_path):
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('name: bad\nbody: {thickness: -1}\n')
+    code, _, err = run(capsys, 'modes', '--device', str(bad))
+    assert code == 2 and str(bad) in err and 'Traceback' not in err
+
+
+def test_bad_waveform(capsys, tmp_path):
+    code, out, err = run(capsys, 'simulate', '--duration', '1e-4', '--voltage',
+                         'drive=sine:0:oops:2000', '--out', str(tmp_path / 'a.npz'))
+    assert code == 2 and out == ''
+    assert len(err.strip().splitlines()) == 1
+    assert 'bad waveform' in err and 'sine:OFF:AMP:F' in err
+    assert not (tmp_path / 'a.npz').exists()
+
+
+def test_bad_voltage_pair(capsys, tmp_path):
+    code, _, err = run(capsys, 'modes', '--voltage', 'drive')
+    assert code == 2 and 'NAME=VALUE' in err
+    code, _, err = run(capsys, 'modes', '--voltage', 'nosuch=1')
+    assert code == 2 and "'nosuch'" in err and 'drive' in err
+
+
+def test_unknown_output_suffix(capsys, tmp_path):
+    code, _, err = run(capsys, 'simulate', '--duration', '1e-4', '--out', str(tmp_path / 'a.h5'))
+    assert code == 2 and "'.h5'" in err and '.npz' in err and '.csv' in err
+
+
+# --- simulate -------------------------------------------------------------------------------
+
+def test_simulate_npz_and_csv(capsys, tmp_path):
+    args = ['simulate', '--duration', '1e-3', '--dt', '1e-5', '--voltage',
+            'drive=sine:0:5:1988', '--frame-rate', '0', '1', '0']
+    summary = run_json(capsys, *args, '--out', str(tmp_path / 'run.npz'))
+    n = summary['samples']
+    assert n == 101 and summary['duration_s'] == pytest.approx(1e-3)
+    assert set(summary['max_abs']) == set(HEADER[1:])
+    d = np.load(tmp_path / 'run.npz')
+    assert d['t'].shape == (n,) and d['y'].shape == (n, 12)
+    assert list(d['names']) == HEADER[1:]
+    assert d['t'][-1] == pytest.approx(1e-3)
+    # The drive electrode moves z; the summary is the max over the written series.
+    assert summary['max_abs']['z'] == pytest.approx(np.abs(d['y'][:, 5]).max())
+    assert summary['max_abs']['z'] > 0
+
+    code, out, _ = run(capsys, *args, '--out', str(tmp_path / 'run.csv'))
+    assert code == 0 and str(n) in out and 'max_abs' in out
+    with open(tmp_path / 'run.csv', newline='') as f:
+        rows = list(csv.reader(f))
+    assert rows[0] == HEADER
+    table = np.array(rows[1:], float)
+    assert table.shape == (n, 13)
+    np.testing.assert_array_equal(table[:, 0], d['t'])
+    np.testing.assert_array_equal(table[:, 1:], d['y'])    # same run, exact text
+
+
+def test_writers_are_a_suffix_table():
+    assert set(TIMESERIES_WRITERS) == {'.npz', '.csv'}
+    assert all(callable(w) for w in TIMESERIES_WRITERS.values())
+
+
+# --- decay, demo, device-format --------------------------------------------------------------
+
+def test_decay_json(capsys):
+    data = run_json(capsys, 'decay')
+    assert data['device'] == 'torsion_resonator'
+    for k in ('frequency_hz', 'amplitude_ratio', 'decay_percent', 'time_s'):
+        assert isinstance(data[k], float) and math.isfinite(data[k])
+    assert data['frequency_hz'] == pytest.approx(1750.0, rel=0.005)
+    assert data['amplitude_ratio'] == pytest.approx(0.03, abs=0.005)
+    assert data['paper'] == {'frequency_hz': 1750.0, 'decay_percent': 97.0, 'cycles': 14,
+                             'time_s': 0.008}
+    assert data['rising']['edge'] == 'rising' and data['falling']['edge'] == 'falling'
+
+
+def test_decay_table_and_demo(capsys):
+    for cmd in ('decay', 'demo'):
+        code, out, _ = run(capsys, cmd)
+        assert code == 0
+        lines = out.splitlines()
+        assert lines[1].split() == ['quantity', 'measured', 'paper', 'deviation_%']
+        assert any(line.startswith('frequency [Hz]') and '1750' in line for line in lines)
+
+
+def test_decay_on_two_source_device_needs_source(capsys):
+    code, _, err = run(capsys, 'decay', '--device', 'midos_gyro')
+    assert code == 2 and 'drive' in err and 'sense_bias' in err
+
+
+def test_device_format(capsys):
+    docs = pytest.importorskip('memsgyro_sim.model.device_docs')
+    code, out, _ = run(capsys, 'device-format')
+    assert code == 0 and out.strip() == docs.device_format_markdown().strip()
+
+
+# --- table helper and console script ----------------------------------------------------------
+
+def test_print_table_aligns(capsys):
+    print_table(('name', 'value'), [('a', 1.0), ('long name', 123.456789)])
+    lines = capsys.readouterr().out.splitlines()
+    assert len({len(line) for line in lines}) == 1          # every line padded to one width
+    assert lines[2].endswith('1') and lines[3].endswith('123.457')
+
+
+def test_help_exits_zero(capsys):
+    code, out, _ = run(capsys, '--help')
+    assert code == 0
+    for cmd in ('modes', 'pullin', 'simulate', 'decay', 'device-format', 'demo'):
+        assert cmd in out
+
+
+def test_console_script_help():
+    exe = shutil.which('memsgyro', path=sysconfig.get_path('scripts'))
+    assert exe is not None, 'console script memsgyro not installed in this environment'
+    proc = subprocess.run([exe, '--help'], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0 and 'usage: memsgyro' in proc.stdout
+
+
+def test_module_entry_bad_device():
+    proc = subprocess.run([sys.executable, '-m', 'memsgyro_sim.cli', 'modes', '--device',
+                           'nope'], capture_output=True, text=True, timeout=120,
+                          cwd=Path(__file__).parent)
+    assert proc.returncode == 2 and proc.stdout == ''
+    assert proc.stderr.count('\n') == 1 and 'Traceback' not in proc.stderr

@@ -1,0 +1,107 @@
+"""Seed paper section 3.1: the decay experiment on the torsion resonator.
+
+The paper: ringing at 1750 Hz, an amplitude decay of 97 % after 14 cycles and 0.008 s.
+Checked here: the measured frequency within 0.5 % of 1750 Hz, the ratio after 14 cycles
+0.03 +- 0.005, and, independently of the time run, the ratio predicted by the linearised
+model's damping ratio (modal analysis): exp(-2 pi N zeta / sqrt(1 - zeta^2)), within 5 %.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from memsgyro_sim.analysis.decay import PAPER, decay_experiment, measure_ringdown
+from memsgyro_sim.analysis.modes import modes
+from memsgyro_sim.model.assembly import DeviceModel
+from memsgyro_sim.model.device import load_device
+from memsgyro_sim.model.dynamics import Dynamics
+
+N = 14
+
+
+@pytest.fixture(scope='module')
+def result():
+    return decay_experiment('torsion_resonator', voltage=10.0, frequency=20.0, duty=0.45,
+                            cycles=N)
+
+
+@pytest.fixture(scope='module')
+def dyn():
+    return Dynamics(DeviceModel.from_device(load_device('torsion_resonator')))
+
+
+def modal_ratio(zeta, cycles=N):
+    """Log decrement of a viscously damped mode: A_N / A_0 = exp(-2 pi N zeta / sqrt(1-zeta^2))."""
+    return math.exp(-2 * math.pi * cycles * zeta / math.sqrt(1 - zeta ** 2))
+
+
+def test_paper_numbers(result):
+    print(f'decay: f = {result.frequency_hz:.3f} Hz, ratio after {N} cycles = '
+          f'{result.amplitude_ratio:.5f} (peak ratio {result.falling.peak_ratio:.5f}), '
+          f'{result.decay_percent:.3f} %, time = {result.time_s * 1e3:.4f} ms; rising edge '
+          f'f = {result.rising.frequency_hz:.3f} Hz, ratio {result.rising.amplitude_ratio:.5f}')
+    assert result.dof == 'theta1' and result.source == 'kick'
+    assert result.frequency_hz == pytest.approx(PAPER['frequency_hz'], rel=0.005)
+    assert result.amplitude_ratio == pytest.approx(0.03, abs=0.005)
+    assert result.decay_percent == pytest.approx(97.0, abs=0.5)
+    # 14 cycles at the measured frequency take the paper's 0.008 s (to its 1 digit).
+    assert result.time_s == pytest.approx(0.008, rel=0.01)
+
+
+def test_ratio_matches_modal_damping(result, dyn):
+    """Time-domain envelope against the eigenvalues of the linearisation at 0 V."""
+    m = modes(dyn)[0][0]
+    assert m.dominant_dof == 'theta1'
+    assert result.amplitude_ratio == pytest.approx(modal_ratio(m.damping_ratio), rel=0.05)
+    assert result.falling.peak_ratio == pytest.approx(modal_ratio(m.damping_ratio), rel=0.05)
+    assert result.frequency_hz == pytest.approx(m.frequency_hz, rel=1e-3)
+
+
+def test_rising_edge_matches_modes_at_voltage(result, dyn):
+    """After the rising edge the plate rings about its tilted equilibrium at 10 V, where the
+    electrostatic negative stiffness lowers the frequency: compare with modes at 10 V."""
+    m = modes(dyn, np.array([10.0]))[0][0]
+    assert result.rising.frequency_hz == pytest.approx(m.frequency_hz, rel=1e-3)
+    assert result.rising.amplitude_ratio == pytest.approx(modal_ratio(m.damping_ratio),
+                                                          rel=0.05)
+    assert result.rising.frequency_hz < result.frequency_hz
+    assert result.rising.equilibrium < 0
+    assert result.falling.equilibrium == pytest.approx(0.0, abs=1e-12)
+
+
+def test_trace_is_normalised(result):
+    t, a = result.t, result.amplitude
+    assert t.shape == a.shape and t[0] == 0.0 and a[0] == 1.0
+    assert np.all(np.diff(t) > 0)
+    assert np.abs(a).max() == pytest.approx(1.0, abs=1e-3)
+    # After N cycles the trace is inside the measured envelope (plus a little ripple).
+    late = t > result.time_s
+    assert np.abs(a[late]).max() < 1.2 * result.amplitude_ratio
+
+
+def test_step_size_converged(result):
+    """Halving dt changes the measured numbers by far less than the tolerances."""
+    fine = decay_experiment('torsion_resonator', steps_per_period=120)
+    assert fine.frequency_hz == pytest.approx(result.frequency_hz, rel=1e-5)
+    assert fine.amplitude_ratio == pytest.approx(result.amplitude_ratio, rel=1e-3)
+
+
+def test_measure_ringdown_on_a_known_signal():
+    """A synthetic step response with known f and zeta: the estimators recover them."""
+    f, zeta = 1000.0, 0.05
+    wd = 2 * math.pi * f
+    wn = wd / math.sqrt(1 - zeta ** 2)
+    t = np.arange(0, 0.03, 1 / (60 * f))
+    # Free response from rest at u = 1 (zero velocity at t = 0), as after a voltage step.
+    u = np.exp(-zeta * wn * t) * (np.cos(wd * t) + zeta * wn / wd * np.sin(wd * t))
+    r = measure_ringdown(t, u, 10)
+    assert r.frequency_hz == pytest.approx(f, rel=1e-4)
+    assert r.damping_ratio == pytest.approx(zeta, rel=1e-3)
+    assert r.amplitude_ratio == pytest.approx(modal_ratio(zeta, 10), rel=1e-3)
+
+
+def test_too_few_cycles_is_an_error():
+    t = np.linspace(0, 1e-3, 100)
+    with pytest.raises(ValueError, match='zero crossings'):
+        measure_ringdown(t, np.exp(-t * 1e4), 5)

@@ -1,0 +1,134 @@
+"""Seed paper Table 1: pull-in of the torsion actuator against the analytic 1-DOF model.
+
+The reference is computed here, independently of the simulator, from physics.md section 1
+(Degani et al. 1998): g(phi, beta), the pull-in condition phi g'(phi) = 3 g(phi) solved by
+brentq, V_PI = gamma sqrt(2 k d^3 / (eps0 w a2^3)) and theta_PI = phi d / a2, with d, w, a2,
+beta read from the device YAML and k = 2 G J / L from the torsion bars' dimensions (Roark's
+J of a rectangle written out below). Tolerances: voltage 0.5 %, angle 2 %.
+"""
+
+import math
+
+import numpy as np
+import pytest
+import yaml
+from scipy.optimize import brentq
+
+from memsgyro_sim.analysis.pullin import dynamic_pullin, static_pullin
+from memsgyro_sim.model.assembly import DeviceModel
+from memsgyro_sim.model.device import load_device, resolve_device_path
+from memsgyro_sim.model.dynamics import Dynamics
+
+EPS0 = 8.8541878128e-12     # vacuum permittivity [F/m] (CODATA 2018)
+V_TOL, ANGLE_TOL = 0.005, 0.02
+
+
+def g(phi, beta):
+    """physics.md s.1: g = 1/(1-phi) - 1/(1-beta phi) + ln[(1-phi)/(1-beta phi)]."""
+    return 1 / (1 - phi) - 1 / (1 - beta * phi) + math.log((1 - phi) / (1 - beta * phi))
+
+
+def g_prime(phi, beta):
+    """d g / d phi of the expression above, differentiated by hand."""
+    return (1 / (1 - phi) ** 2 - beta / (1 - beta * phi) ** 2
+            - 1 / (1 - phi) + beta / (1 - beta * phi))
+
+
+def phi_pullin(beta):
+    """Root of phi g'(phi) = 3 g(phi) in (0, 1) (physics.md s.1 pull-in condition)."""
+    return brentq(lambda p: p * g_prime(p, beta) - 3 * g(p, beta), 0.2, 0.6, xtol=1e-14)
+
+
+def roark_J(a, b):
+    """Roark Table 10.1, solid rectangle, full sides a >= b.
+
+    J = a b^3 [1/3 - 0.21 (b/a) (1 - b^4 / (12 a^4))]
+    """
+    a, b = max(a, b), min(a, b)
+    return a * b ** 3 * (1 / 3 - 0.21 * (b / a) * (1 - b ** 4 / (12 * a ** 4)))
+
+
+@pytest.fixture(scope='module')
+def yaml_data():
+    return yaml.safe_load(resolve_device_path('torsion_actuator').read_text())
+
+
+def analytic(data, electrode):
+    """(theta_PI [rad], V_PI [V]) of the 1-DOF model for one electrode of the YAML file."""
+    mat = data['materials']['silicon']
+    G = mat['youngs_modulus'] / (2 * (1 + mat['poisson_ratio']))   # isotropic G = E/(2(1+nu))
+    bars = data['beams']
+    k = 0.0
+    for b in bars:            # each bar twists by theta: k = G J / L per bar (sum: 2 G J / L)
+        L = math.dist(b['frame_point'], b['body_point'])
+        k += G * roark_J(b['width'], b['thickness']) / L
+    # The torsion axis runs along x through the bars' attachment points (y = y_axis).
+    assert all(b['frame_point'][1] == b['body_point'][1] == bars[0]['body_point'][1]
+               for b in bars)
+    y_axis = bars[0]['body_point'][1]
+    e = next(e for e in data['electrodes'] if e['name'] == electrode)
+    w = e['extent']['x'][1] - e['extent']['x'][0]            # length along the axis
+    dist = sorted(abs(v - y_axis) for v in e['extent']['y'])
+    a1, a2 = dist
+    d = e['gap']
+    beta = a1 / a2
+    phi = phi_pullin(beta)
+    gamma = math.sqrt(phi ** 3 / g(phi, beta))
+    v_pi = gamma * math.sqrt(2 * k * d ** 3 / (EPS0 * w * a2 ** 3))
+    return phi * d / a2, v_pi, beta
+
+
+@pytest.fixture(scope='module')
+def dyn():
+    return Dynamics(DeviceModel.from_device(load_device('torsion_actuator')))
+
+
+def test_phi_pullin_matches_physics_md_table():
+    # physics.md s.1 table (independently tabulated): beta 0 -> 0.44042, 0.5 -> 0.41016.
+    assert phi_pullin(0.0) == pytest.approx(0.44042, abs=1e-5)
+    assert phi_pullin(0.5) == pytest.approx(0.41016, abs=1e-5)
+    assert math.sqrt(phi_pullin(0.5) ** 3 / g(phi_pullin(0.5), 0.5)) == pytest.approx(
+        0.70458, abs=1e-5)
+
+
+def test_outer_design_target(yaml_data):
+    """The device is dimensioned for Table 1's 'calculation' row: 3.1 mrad, 48 V."""
+    theta, v, beta = analytic(yaml_data, 'outer')
+    assert beta == 0.0
+    assert theta == pytest.approx(3.1e-3, rel=0.005)
+    assert v == pytest.approx(48.0, rel=0.005)
+
+
+CASES = [('outer', 0.0), ('half', 0.5)]
+
+
+@pytest.mark.parametrize('electrode,beta', CASES)
+def test_static_pullin_vs_analytic(dyn, yaml_data, electrode, beta):
+    theta, v, b = analytic(yaml_data, electrode)
+    assert b == beta
+    r = static_pullin(dyn, electrode)
+    print(f'{electrode}: analytic {theta * 1e3:.4f} mrad {v:.4f} V; static '
+          f'{abs(r.displacement) * 1e3:.4f} mrad {r.voltage_v:.4f} V')
+    assert r.dof == 'theta1' and r.method == 'static' and r.electrode == electrode
+    assert r.voltage_v == pytest.approx(v, rel=V_TOL)
+    assert abs(r.displacement) == pytest.approx(theta, rel=ANGLE_TOL)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('electrode,beta', CASES)
+def test_dynamic_pullin_vs_analytic(dyn, yaml_data, electrode, beta):
+    """The paper's method: successive ramped runs (about 20 s per electrode)."""
+    theta, v, _ = analytic(yaml_data, electrode)
+    r = dynamic_pullin(dyn, electrode)
+    print(f'{electrode}: analytic {theta * 1e3:.4f} mrad {v:.4f} V; dynamic '
+          f'{abs(r.displacement) * 1e3:.4f} mrad {r.voltage_v:.4f} V')
+    assert r.dof == 'theta1' and r.method == 'dynamic'
+    assert r.voltage_v == pytest.approx(v, rel=V_TOL)
+    assert abs(r.displacement) == pytest.approx(theta, rel=ANGLE_TOL)
+
+
+def test_electrodes_tilt_opposite_ways(dyn):
+    """outer (y > 0) and half (y < 0) pull the plate to opposite sides."""
+    s_outer = static_pullin(dyn, 'outer').displacement
+    s_half = static_pullin(dyn, 'half').displacement
+    assert np.sign(s_outer) == -np.sign(s_half)
