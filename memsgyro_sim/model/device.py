@@ -12,15 +12,19 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Annotated, Any, Literal, Optional, Union
+from typing import Annotated, Any, Literal, Optional, Union, get_args, get_origin
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
-from pydantic import model_validator
+from pydantic import BaseModel, ConfigDict, Field, Strict, StrictBool, StrictInt, ValidationError
+from pydantic import field_validator, model_validator
 
-Vec3 = tuple[float, float, float]
-Interval = Annotated[tuple[float, float], Field(description='[low, high] [m]')]
+# Numbers are strict: YAML ints are accepted, strings and booleans are not ('1e-6' without a
+# decimal point is a string in YAML 1.1 and must not slip through as a number).
+Real = Annotated[float, Strict()]
+Vec3 = tuple[Real, Real, Real]
+Interval = Annotated[tuple[Real, Real], Field(description='[low, high]',
+                                              json_schema_extra={'unit': 'm'})]
 
 FACES = ('bottom', 'top', 'x-', 'x+', 'y-', 'y+')
 # Face -> (normal axis index, outward sign, the two in-face axes).
@@ -36,25 +40,35 @@ class DeviceError(ValueError):
     """A device file that cannot be used; the message names file, key path and allowed range."""
 
 
+class KeyPathError(ValueError):
+    """Problems a model validator found, each as (key path below that model, message)."""
+
+    def __init__(self, problems: list[tuple[tuple, str]]):
+        super().__init__('; '.join(f"{'.'.join(map(str, loc))}: {msg}" for loc, msg in problems))
+        self.problems = problems
+
+
 def _unit(unit: str, **extra) -> dict:
     return {'unit': unit, **extra}
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra='forbid', frozen=True, populate_by_name=True)
+    model_config = ConfigDict(extra='forbid', frozen=True, populate_by_name=True,
+                              allow_inf_nan=False)
 
 
 class Material(_Strict):
     """Linear-elastic isotropic material: E with either Poisson's ratio or the shear modulus."""
 
-    youngs_modulus: float = Field(gt=0, le=1e13, json_schema_extra=_unit('Pa'),
-                                  description="Young's modulus E")
-    poisson_ratio: Optional[float] = Field(None, gt=-1.0, lt=0.5, json_schema_extra=_unit('1'),
-                                           description="Poisson's ratio; G = E/(2(1+nu))")
-    shear_modulus: Optional[float] = Field(None, gt=0, le=1e13, json_schema_extra=_unit('Pa'),
-                                           description='shear modulus G (instead of nu)')
-    density: Optional[float] = Field(None, gt=0, le=1e5, json_schema_extra=_unit('kg/m^3'),
-                                     description='mass density')
+    youngs_modulus: Real = Field(gt=0, le=1e13, json_schema_extra=_unit('Pa'),
+                                 description="Young's modulus E")
+    poisson_ratio: Optional[Real] = Field(None, gt=-1.0, lt=0.5, json_schema_extra=_unit('1'),
+                                          description="Poisson's ratio; G = E/(2(1+nu))")
+    shear_modulus: Optional[Real] = Field(None, gt=0, le=1e13, json_schema_extra=_unit('Pa'),
+                                          description='shear modulus G (instead of nu)')
+    density: Optional[Real] = Field(None, gt=0, le=1e5, json_schema_extra=_unit('kg/m^3'),
+                                    description='mass density, for reference (the body '
+                                    'mass uses body.density)')
 
     @model_validator(mode='after')
     def _one_of_nu_g(self):
@@ -70,31 +84,66 @@ class Material(_Strict):
         return self.youngs_modulus / (2.0 * (1.0 + self.poisson_ratio))
 
 
+def _low_high(cls, v):
+    if not v[1] > v[0]:
+        raise ValueError('needs low < high')
+    return v
+
+
 class Rectangle(_Strict):
     """Axis-aligned rectangle in the chip plane."""
 
-    x: Interval
-    y: Interval
+    x: Interval = Field(description='[xmin, xmax]')
+    y: Interval = Field(description='[ymin, ymax]')
 
-    @field_validator('x', 'y')
-    @classmethod
-    def _ordered(cls, v):
-        if not v[1] > v[0]:
-            raise ValueError('needs low < high')
-        return v
+    _ordered = field_validator('x', 'y')(_low_high)
+
+
+def _segments_meet(p, q, r, s) -> bool:
+    """Whether the closed segments pq and rs have a point in common."""
+    def orient(a, b, c):
+        return np.sign((b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]))
+
+    def on(a, b, c):  # c collinear with ab: is it within the segment?
+        return min(a[0], b[0]) <= c[0] <= max(a[0], b[0]) and \
+            min(a[1], b[1]) <= c[1] <= max(a[1], b[1])
+    o1, o2, o3, o4 = orient(p, q, r), orient(p, q, s), orient(r, s, p), orient(r, s, q)
+    if o1 * o2 < 0 and o3 * o4 < 0:
+        return True
+    return any(o == 0 and on(a, b, c) for o, a, b, c in
+               ((o1, p, q, r), (o2, p, q, s), (o3, r, s, p), (o4, r, s, q)))
+
+
+def _polygon_problem(v: np.ndarray) -> str:
+    """'' for a simple polygon of non-zero area, else what is wrong with it."""
+    n = len(v)
+    x, y = v[:, 0], v[:, 1]
+    area = 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+    if not abs(area) > 1e-12 * float(np.ptp(v, axis=0).max()) ** 2:
+        return 'the polygon has zero area'
+    for i in range(n):
+        for j in range(i + 2, n - (i == 0)):   # skip neighbouring edges (shared vertex)
+            if _segments_meet(v[i], v[(i + 1) % n], v[j], v[(j + 1) % n]):
+                return (f'polygon edges {i} and {j} cross or touch; the outline must be a '
+                        f'simple polygon')
+    return ''
 
 
 class Outline(_Strict):
     """Planar outline of the body: a rectangle or a simple polygon (counter-clockwise or not)."""
 
-    rectangle: Optional[Rectangle] = None
-    polygon: Optional[list[tuple[float, float]]] = Field(
-        None, min_length=3, description='vertices [[x, y], ...] [m]')
+    rectangle: Optional[Rectangle] = Field(None, description='axis-aligned rectangle')
+    polygon: Optional[list[tuple[Real, Real]]] = Field(
+        None, min_length=3, json_schema_extra=_unit('m'),
+        description='vertices [[x, y], ...] of a simple polygon, either orientation')
 
     @model_validator(mode='after')
     def _one(self):
         if (self.rectangle is None) == (self.polygon is None):
             raise ValueError('give exactly one of rectangle or polygon')
+        bad = _polygon_problem(self.vertices()) if self.polygon is not None else ''
+        if bad:
+            raise ValueError(bad)
         return self
 
     def vertices(self) -> np.ndarray:
@@ -107,24 +156,34 @@ class Outline(_Strict):
 class Box(_Strict):
     """Bounding box of a body given by its mass properties (for electrode/film placement)."""
 
-    x: Interval
-    y: Interval
-    z: Interval
+    x: Interval = Field(description='[xmin, xmax]')
+    y: Interval = Field(description='[ymin, ymax]')
+    z: Interval = Field(description='[zmin, zmax]')
+
+    _ordered = field_validator('x', 'y', 'z')(_low_high)
 
 
 class Body(_Strict):
     """The rigid proof mass: an extruded outline, or mass properties given directly."""
 
-    outline: Optional[Outline] = None
-    thickness: Optional[float] = Field(None, gt=0, le=0.01, json_schema_extra=_unit('m'))
-    density: Optional[float] = Field(None, gt=0, le=1e5, json_schema_extra=_unit('kg/m^3'))
-    z_bottom: float = Field(0.0, ge=-0.01, le=0.01, json_schema_extra=_unit('m'),
-                            description='z of the bottom face (outline bodies)')
-    mass: Optional[float] = Field(None, gt=0, le=1.0, json_schema_extra=_unit('kg'))
-    cg: Optional[Vec3] = Field(None, description='centre of mass [m] (direct bodies)')
+    outline: Optional[Outline] = Field(None, description='planar outline in x-y (outline '
+                                       'bodies); give exactly one of rectangle or polygon')
+    thickness: Optional[Real] = Field(None, gt=0, le=0.01, json_schema_extra=_unit('m'),
+                                      description='extrusion along z (outline bodies)')
+    density: Optional[Real] = Field(None, gt=0, le=1e5, json_schema_extra=_unit('kg/m^3'),
+                                    description='mass density (outline bodies)')
+    z_bottom: Real = Field(0.0, ge=-0.01, le=0.01, json_schema_extra=_unit('m'),
+                           description='z of the bottom face (outline bodies)')
+    mass: Optional[Real] = Field(None, gt=0, le=1.0, json_schema_extra=_unit('kg'),
+                                 description='mass (direct bodies)')
+    cg: Optional[Vec3] = Field(None, json_schema_extra=_unit('m'),
+                               description='centre of mass (direct bodies)')
     inertia: Optional[tuple[Vec3, Vec3, Vec3]] = Field(
-        None, description='inertia tensor about the CG, device axes [kg m^2]')
-    extent: Optional[Box] = Field(None, description='bounding box (direct bodies) [m]')
+        None, json_schema_extra=_unit('kg m^2'),
+        description='3x3 inertia tensor about the CG, device axes; symmetric, positive '
+        'definite (direct bodies)')
+    extent: Optional[Box] = Field(None, description='bounding box, for placing films and '
+                                  'electrodes on its faces (direct bodies)')
 
     @model_validator(mode='after')
     def _mode(self):
@@ -133,6 +192,9 @@ class Body(_Strict):
         if all(k is not None for k in outline_keys) and all(k is None for k in direct_keys):
             return self
         if all(k is not None for k in direct_keys) and all(k is None for k in outline_keys):
+            if 'z_bottom' in self.model_fields_set:
+                raise KeyPathError([(('z_bottom',), 'is for outline bodies; a direct body is '
+                                     'placed by cg and extent')])
             J = np.asarray(self.inertia, float)
             if not np.allclose(J, J.T, rtol=1e-9, atol=0):
                 raise ValueError('inertia must be symmetric')
@@ -141,26 +203,34 @@ class Body(_Strict):
                 raise ValueError('inertia must be positive definite and satisfy the '
                                  'triangle inequality of principal moments')
             return self
+        given = [k for k in ('outline', 'thickness', 'density', 'mass', 'cg', 'inertia',
+                             'extent') if getattr(self, k) is not None]
         raise ValueError('give either (outline, thickness, density) or '
-                         '(mass, cg, inertia, extent)')
+                         f'(mass, cg, inertia, extent); got ({", ".join(given)})')
 
 
 class Beam(_Strict):
     """A straight prismatic beam clamped to the frame at one end and to the body at the other."""
 
-    name: str
-    frame_point: Vec3 = Field(description='clamp on the frame [m]')
-    body_point: Vec3 = Field(description='attachment on the body [m]')
-    axis: Optional[Vec3] = Field(None, description='unit vector frame->body; derived if omitted')
-    length: Optional[float] = Field(None, gt=0, le=0.1, json_schema_extra=_unit('m'),
-                                    description='derived from the points if omitted')
-    width: float = Field(gt=0, le=0.01, json_schema_extra=_unit('m'),
-                         description='cross-section along width_direction')
-    thickness: float = Field(gt=0, le=0.01, json_schema_extra=_unit('m'),
-                             description='cross-section along axis x width_direction')
+    name: str = Field(description='unique among beams, bushings, films and electrodes')
+    frame_point: Vec3 = Field(json_schema_extra=_unit('m'), description='clamp on the frame')
+    body_point: Vec3 = Field(json_schema_extra=_unit('m'), description='attachment on the body')
+    axis: Optional[Vec3] = Field(None, json_schema_extra=_unit('1'),
+                                 description='unit vector frame->body; derived if omitted, '
+                                 'checked if given')
+    length: Optional[Real] = Field(None, gt=0, le=0.1, json_schema_extra=_unit('m'),
+                                   description='derived from the points if omitted, checked '
+                                   'against them (1e-6 relative) if given')
+    width: Real = Field(gt=0, le=0.01, json_schema_extra=_unit('m'),
+                        description='cross-section along width_direction')
+    thickness: Real = Field(gt=0, le=0.01, json_schema_extra=_unit('m'),
+                            description='cross-section along axis x width_direction')
     width_direction: Optional[Vec3] = Field(
-        None, description='in-section unit vector of the width; default z x axis')
-    material: Union[str, Material] = Field(description='name in `materials` or inline')
+        None, json_schema_extra=_unit('1'),
+        description='direction of the width; projected normal to the axis and normalised; '
+        'default z x axis (required for a beam along z)')
+    material: Union[str, Material] = Field(description='name in `materials`, or an inline '
+                                           'material mapping')
 
     @model_validator(mode='after')
     def _geometry(self):
@@ -169,12 +239,22 @@ class Beam(_Strict):
         if dist <= 0:
             raise ValueError('frame_point and body_point coincide')
         if self.length is not None and abs(self.length - dist) > 1e-6 * dist:
-            raise ValueError(f'length {self.length} differs from |body_point - frame_point| '
-                             f'= {dist:.9g}')
+            raise KeyPathError([(('length',), f'{self.length:g} m differs from |body_point - '
+                                 f'frame_point| = {dist:.9g} m')])
         if self.axis is not None:
             a = np.asarray(self.axis, float)
             if abs(np.linalg.norm(a) - 1) > 1e-6 or np.linalg.norm(np.cross(a, d)) > 1e-6 * dist:
-                raise ValueError('axis must be the unit vector from frame_point to body_point')
+                raise KeyPathError([(('axis',), 'must be the unit vector from frame_point to '
+                                     'body_point')])
+        if self.width_direction is None:
+            if np.linalg.norm(np.cross([0.0, 0.0, 1.0], d)) < 1e-9 * dist:
+                raise KeyPathError([(('width_direction',), 'missing; a beam along z needs '
+                                     'it')])
+        else:
+            w = np.asarray(self.width_direction, float)
+            if np.linalg.norm(w - d * np.dot(d, w) / dist ** 2) <= 1e-6 * np.linalg.norm(w):
+                raise KeyPathError([(('width_direction',), 'must not be zero or along the '
+                                     'beam axis')])
         return self
 
     def local_axes(self) -> np.ndarray:
@@ -196,16 +276,21 @@ class Beam(_Strict):
         return float(np.linalg.norm(np.subtract(self.body_point, self.frame_point)))
 
 
-SixBySix = tuple[tuple[float, float, float, float, float, float], ...]
+SixBySix = tuple[tuple[Real, Real, Real, Real, Real, Real], ...]
 
 
 class Bushing(_Strict):
-    """An explicit 6x6 stiffness (and damping) at a body point, device axes, order ux uy uz rx ry rz."""
+    """An explicit 6x6 stiffness (and damping) at a body point; device axes, ux uy uz rx ry rz."""
 
-    name: str
-    point: Vec3 = Field(description='attachment point on the body [m]')
-    stiffness: SixBySix = Field(description='6x6 [N/m, N/rad, N m/m, N m/rad]')
-    damping: Optional[SixBySix] = Field(None, description='6x6, same layout [.. s]')
+    name: str = Field(description='unique among beams, bushings, films and electrodes')
+    point: Vec3 = Field(json_schema_extra=_unit('m'), description='attachment point on the body')
+    stiffness: SixBySix = Field(json_schema_extra=_unit('N/m, N/rad; N, N m/rad'),
+                                description='6x6, rows and columns ux uy uz rx ry rz; '
+                                'symmetric, positive semi-definite')
+    damping: Optional[SixBySix] = Field(None, json_schema_extra=_unit('N s/m, N s/rad; N s, '
+                                                                      'N m s/rad'),
+                                        description='6x6, same layout; symmetric, positive '
+                                        'semi-definite; none if omitted')
 
     @field_validator('stiffness', 'damping')
     @classmethod
@@ -225,95 +310,110 @@ class Bushing(_Strict):
 class FacePatch(_Strict):
     """A rectangle on one face of the body, in that face's two in-plane axes."""
 
-    face: Literal['bottom', 'top', 'x-', 'x+', 'y-', 'y+'] = 'bottom'
+    face: Literal['bottom', 'top', 'x-', 'x+', 'y-', 'y+'] = Field(
+        'bottom', description='the body face it faces')
     extent: dict[Literal['x', 'y', 'z'], Interval] = Field(
-        description='the two in-face coordinates, e.g. {x: [..], y: [..]} for bottom [m]')
-    gap: float = Field(gt=0, le=1e-3, json_schema_extra=_unit('m'),
-                       description='nominal gap to the fixed counter-surface')
+        json_schema_extra=_unit('m'),
+        description='[low, high] of the two in-face coordinates, e.g. {x: [..], y: [..]} '
+        'for bottom; must lie on the face')
+    gap: Real = Field(gt=0, le=1e-3, json_schema_extra=_unit('m'),
+                      description='nominal gap to the fixed counter-surface')
 
     @model_validator(mode='after')
     def _axes(self):
         want = set(FACE_GEOMETRY[self.face][2])
         if set(self.extent) != want:
-            raise ValueError(f'extent of a {self.face} face needs exactly the keys '
-                             f'{sorted(want)}')
+            raise KeyPathError([(('extent',), f'a {self.face} face needs exactly the keys '
+                                 f'{sorted(want)} (got {sorted(self.extent)})')])
         for k, (lo, hi) in self.extent.items():
             if not hi > lo:
-                raise ValueError(f'extent.{k} needs low < high')
+                raise KeyPathError([(('extent', k), 'needs low < high')])
         return self
 
 
 class SqueezeFilm(FacePatch):
     """Gas film between a body face and the fixed substrate (Blech squeeze + Couette slide)."""
 
-    name: str
-    pressure: Optional[float] = Field(None, gt=0, le=1e7, json_schema_extra=_unit('Pa'),
-                                      description='ambient pressure; default environment')
-    temperature: Optional[float] = Field(None, gt=0, le=2000, json_schema_extra=_unit('K'),
-                                         description='gas temperature; default environment')
-    viscosity: float = Field(1.846e-5, gt=0, le=1.0, json_schema_extra=_unit('Pa s'),
-                             description='dynamic viscosity (air, 300 K)')
-    mean_free_path: float = Field(0.068e-6, gt=0, le=1.0, json_schema_extra=_unit('m'),
-                                  description='mean free path at mean_free_path_pressure')
-    mean_free_path_pressure: float = Field(101325.0, gt=0, le=1e7,
-                                           json_schema_extra=_unit('Pa'))
-    rarefaction: bool = Field(True, description='Veijola effective viscosity on/off')
-    slide_damping: bool = Field(True, description='Couette damping of in-plane motion')
-    frequency: Optional[float] = Field(None, gt=0, le=1e9, json_schema_extra=_unit('Hz'),
-                                       description='operating frequency; default: the mode '
-                                       'that moves the film most')
+    name: str = Field(description='unique among beams, bushings, films and electrodes')
+    pressure: Optional[Real] = Field(None, gt=0, le=1e7, json_schema_extra=_unit('Pa'),
+                                     description='ambient pressure; default environment')
+    temperature: Optional[Real] = Field(None, gt=0, le=2000, json_schema_extra=_unit('K'),
+                                        description='gas temperature; default environment')
+    viscosity: Real = Field(1.846e-5, gt=0, le=1.0, json_schema_extra=_unit('Pa s'),
+                            description='dynamic viscosity (air, 300 K)')
+    mean_free_path: Real = Field(0.068e-6, gt=0, le=1.0, json_schema_extra=_unit('m'),
+                                 description='mean free path at mean_free_path_pressure')
+    mean_free_path_pressure: Real = Field(101325.0, gt=0, le=1e7,
+                                          json_schema_extra=_unit('Pa'),
+                                          description='pressure at which mean_free_path is '
+                                          'given; it scales as 1/pressure')
+    rarefaction: StrictBool = Field(True, description='Veijola effective viscosity on/off')
+    slide_damping: StrictBool = Field(True, description='Couette damping of in-plane motion')
+    frequency: Optional[Real] = Field(None, gt=0, le=1e9, json_schema_extra=_unit('Hz'),
+                                      description='operating frequency; default: the mode '
+                                      'that moves the film most')
 
 
 class Electrode(FacePatch):
     """A fixed plate facing a body face; the body is at 0 V, the plate at its source's voltage."""
 
-    name: str
-    source: str = Field(description='voltage source name (e.g. drive, sense_bias)')
-    quadrature: int = Field(8, ge=1, le=64, description='Gauss points per direction')
+    name: str = Field(description='unique among beams, bushings, films and electrodes')
+    source: str = Field(description='voltage source name (e.g. drive, sense_bias); '
+                        'electrodes may share one')
+    quadrature: StrictInt = Field(8, ge=1, le=64, json_schema_extra=_unit('1'),
+                                  description='Gauss-Legendre points per in-face direction')
 
 
 class Environment(_Strict):
     """Ambient conditions shared by films and noise."""
 
-    temperature: float = Field(300.0, gt=0, le=2000, json_schema_extra=_unit('K'))
-    pressure: float = Field(101325.0, gt=0, le=1e7, json_schema_extra=_unit('Pa'))
+    temperature: Real = Field(300.0, gt=0, le=2000, json_schema_extra=_unit('K'),
+                              description='ambient temperature')
+    pressure: Real = Field(101325.0, gt=0, le=1e7, json_schema_extra=_unit('Pa'),
+                           description='ambient (package) pressure')
 
 
 class Device(_Strict):
     """A complete device: body, suspension, films, electrodes and environment."""
 
-    name: str
-    description: str = ''
+    name: str = Field(description='device name')
+    description: str = Field('', description='free text')
     sources: str = Field('', description='where the numbers come from, which were fitted')
-    environment: Environment = Environment()
-    materials: dict[str, Material] = {}
-    body: Body
-    beams: list[Beam] = []
-    bushings: list[Bushing] = []
-    squeeze_films: list[SqueezeFilm] = []
-    electrodes: list[Electrode] = []
-    contact_gap_fraction: float = Field(
+    environment: Environment = Field(Environment(), description='ambient conditions')
+    materials: dict[str, Material] = Field({}, description='named materials for the beams')
+    body: Body = Field(description='the rigid proof mass')
+    beams: list[Beam] = Field([], description='prismatic beams from the frame to the body')
+    bushings: list[Bushing] = Field([], description='explicit 6x6 springs/dampers on the body')
+    squeeze_films: list[SqueezeFilm] = Field([], description='gas films under body faces')
+    electrodes: list[Electrode] = Field([], description='fixed plates facing body faces')
+    contact_gap_fraction: Real = Field(
         0.05, gt=0, lt=1, json_schema_extra=_unit('1'),
         description='a gap below this fraction of nominal counts as contact (pull-in)')
 
     @model_validator(mode='after')
     def _cross_checks(self):
+        problems = []
         for i, b in enumerate(self.beams):
             if isinstance(b.material, str) and b.material not in self.materials:
-                raise ValueError(f'beams.{i}.material: unknown material {b.material!r}; '
-                                 f'defined: {sorted(self.materials)}')
+                problems.append((('beams', i, 'material'), f'unknown material {b.material!r}; '
+                                 f'defined: {sorted(self.materials)}'))
         if not self.beams and not self.bushings:
-            raise ValueError('the body needs at least one beam or bushing')
-        names = [e.name for e in self.beams + self.bushings + self.squeeze_films
-                 + self.electrodes]
-        dup = {n for n in names if names.count(n) > 1}
-        if dup:
-            raise ValueError(f'element names must be unique; repeated: {sorted(dup)}')
+            problems.append((('beams',), 'the body needs at least one beam or bushing'))
+        seen = {}
+        for kind in ('beams', 'bushings', 'squeeze_films', 'electrodes'):
+            for i, e in enumerate(getattr(self, kind)):
+                if e.name in seen:
+                    problems.append(((kind, i, 'name'), f'element name {e.name!r} is already '
+                                     f'used by {seen[e.name]}; names must be unique'))
+                seen.setdefault(e.name, f'{kind}.{i}')
         for kind in ('squeeze_films', 'electrodes'):
             for i, patch in enumerate(getattr(self, kind)):
                 bad = patch_outside_body(self.body, patch)
                 if bad:
-                    raise ValueError(f'{kind}.{i} ({patch.name}): lies outside the body: {bad}')
+                    problems.append(((kind, i, 'extent'),
+                                     f'{patch.name!r} lies outside the body: {bad}'))
+        if problems:
+            raise KeyPathError(problems)
         return self
 
     def material(self, beam: Beam) -> Material:
@@ -343,7 +443,11 @@ def face_plane(body: Body, face: str) -> float:
 
 
 def _inside_polygon(poly: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """Points inside or on the edge of the polygon (either orientation)."""
     from matplotlib.path import Path as MplPath
+    x, y = poly[:, 0], poly[:, 1]
+    if np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y) < 0:
+        poly = poly[::-1]  # counter-clockwise, so that a positive radius widens the path
     return MplPath(poly).contains_points(pts, radius=1e-12 * np.ptp(poly).max())
 
 
@@ -362,6 +466,18 @@ def patch_outside_body(body: Body, patch: FacePatch) -> str:
         pts = np.column_stack([gx.ravel(), gy.ravel()])
         if not _inside_polygon(body.outline.vertices(), pts).all():
             return 'part of the rectangle is off the body outline'
+    elif body.outline is not None:
+        # A side face lies in a plane of the bounding box; the outline must reach that
+        # plane over the patch's whole in-plane range.
+        axis, sign, (along, _) = FACE_GEOMETRY[patch.face]
+        lo, hi = patch.extent[along]
+        pts = np.zeros((9, 2))
+        pts[:, AXES[along]] = np.linspace(lo, hi, 9)
+        pts[:, axis] = box[axis, 1 if sign > 0 else 0] - sign * 1e-6 * np.ptp(box[axis])
+        if not _inside_polygon(body.outline.vertices(), pts).all():
+            return (f'the outline does not reach the {patch.face} face plane '
+                    f'({"xyz"[axis]} = {box[axis, 1 if sign > 0 else 0]:g} m) over all of '
+                    f'extent.{along} [{lo:g}, {hi:g}] m')
     return ''
 
 
@@ -395,13 +511,18 @@ def _range_text(model_cls: type[BaseModel], loc: tuple) -> str:
     """Allowed range and unit of the field at `loc`, read from the schema."""
     cls: Any = model_cls
     info = None
+    mapping_key = False
     for part in loc:
+        if mapping_key:  # the user's key in a mapping field, e.g. a material name
+            mapping_key = False
+            continue
         if isinstance(part, int) or cls is None or not hasattr(cls, 'model_fields'):
             continue
         info = cls.model_fields.get(part)
         if info is None:
             return ''
         ann = info.annotation
+        mapping_key = any(get_origin(a) is dict for a in (ann, *get_args(ann)))
         cls = next((a for a in _flatten_annotation(ann) if isinstance(a, type)
                     and issubclass(a, BaseModel)), None)
     if info is None:
@@ -438,22 +559,42 @@ def _flatten_annotation(ann) -> list:
 
 
 def format_validation_error(source: str, err: ValidationError, model_cls=None) -> str:
+    """One line per problem: `source: key.path: message (got value); allowed: range [unit]`."""
     model_cls = model_cls or Device
     lines = []
     for e in err.errors():
-        loc = tuple(p for p in e['loc'] if not (isinstance(p, str) and p.startswith(('function',
-                                                                                      'tagged'))))
+        loc = tuple(p for p in e['loc']
+                    if not (isinstance(p, str) and p.startswith(('function', 'tagged'))))
+        cross = (e.get('ctx') or {}).get('error')
+        if isinstance(cross, KeyPathError):
+            for sub_loc, sub_msg in cross.problems:
+                lines.append(f"{source}: {'.'.join(map(str, loc + sub_loc))}: {sub_msg}")
+            continue
+        if loc and loc[-1] == 'str' and e['type'] == 'string_type' and isinstance(
+                e.get('input'), dict):
+            continue  # a mapping given for `name or mapping`: its own errors say what is wrong
         path = '.'.join(str(p) for p in loc) or '(top level)'
-        msg = e['msg']
+        msg = e['msg'].removeprefix('Value error, ')
         if e['type'] == 'extra_forbidden':
             msg = 'unknown key'
         elif e['type'] == 'missing':
             msg = 'missing required key'
+        elif e['type'] in ('float_type', 'int_type') and _is_number_text(e.get('input')):
+            msg += (' (YAML reads a quoted number, or an exponent without a decimal point '
+                    'such as 1e-6, as text: write 1.0e-6)')
         rng = _range_text(model_cls, loc)
         value = f' (got {e["input"]!r})' if e['type'] not in ('missing',) and not isinstance(
             e.get('input'), dict) else ''
         lines.append(f'{source}: {path}: {msg}{value}' + (f'; {rng}' if rng else ''))
     return '\n'.join(lines)
+
+
+def _is_number_text(value) -> bool:
+    try:
+        float(value)
+    except (TypeError, ValueError):
+        return False
+    return isinstance(value, str)
 
 
 def device_from_dict(data: dict, source: str = '<dict>') -> Device:
@@ -484,13 +625,31 @@ def _check_finite(dev: Device, source: str) -> None:
     walk(dev, '')
 
 
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """A SafeLoader that rejects a key given twice in a mapping (instead of keeping the last)."""
+
+    def construct_mapping(self, node, deep=False):
+        keys = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=True)
+            try:
+                again = key in keys
+            except TypeError:
+                continue  # an unhashable key: SafeLoader reports it below
+            if again:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f'key {key!r} is given twice in one mapping', key_node.start_mark)
+            keys.add(key)
+        return super().construct_mapping(node, deep)
+
+
 def load_device(name_or_path: Union[str, Path]) -> Device:
     """Load and validate a device by bundled name or path; nothing is half-loaded."""
     path = resolve_device_path(name_or_path)
     try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as err:
-        raise DeviceError(f'{path}: not valid YAML: {err}') from None
+        data = yaml.load(path.read_text(encoding='utf-8'), Loader=_UniqueKeyLoader)
+    except (yaml.YAMLError, UnicodeDecodeError, OSError) as err:
+        raise DeviceError(f'{path}: not a valid YAML file: {err}') from None
     return device_from_dict(data, str(path))
 
 
