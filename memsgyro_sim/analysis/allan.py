@@ -62,16 +62,20 @@ _S_PER_H = 3600.0
 #: Half width [decades] of the window for the local log-log slope.
 SLOPE_WINDOW_DECADES = 0.25
 #: A tau belongs to a "-1/2" ("+1/2") region when its local slope is within this
-#: distance (plus its own 1-sigma spread) of -1/2 (+1/2); 0.1 means the other
-#: terms carry at most ~20 % of the Allan variance there.
+#: distance of -1/2 (+1/2); 0.1 means the other terms carry at most ~20 % of the
+#: Allan variance there.  For -1/2 the measured slope's spread must be below it too.
 SLOPE_TOLERANCE = 0.1
-#: The flat (bias-instability) region is looser: |slope| below this (+ spread).
+#: The flat (bias-instability) region is looser: |model slope| below this.
 FLAT_SLOPE_TOLERANCE = 0.25
 #: Minimum number of consecutive taus for a -1/2 or +1/2 line fit.
 MIN_LINE_POINTS = 3
+#: The bias-instability minimum is searched only among flat-region taus with at
+#: least this EDF (1-sigma ~ +-13 % on sigma): the minimum of a noisy curve is
+#: biased low, and the long-tau points with a handful of averages dominate it.
+MIN_EDF_BIAS_INSTABILITY = 30.0
 #: Relative systematic floor in the line-fit weights (see _line_fit).
 LINE_FIT_SYSTEMATIC = 0.02
-#: One-sided confidence for "significantly above the other terms" tests.
+#: One-sided confidence of the limits used in the nested-model significance tests.
 SIGNIFICANCE_LEVEL = 0.95
 
 
@@ -279,15 +283,17 @@ def default_taus(n_samples: int, sample_rate_hz: float, points_per_decade: int =
     return m / float(sample_rate_hz)
 
 
-def _alpha_from_slope(slope: np.ndarray) -> np.ndarray:
+def _alpha_from_slope(slope: np.ndarray, precise: Optional[np.ndarray] = None) -> np.ndarray:
     """Rate-PSD exponent alpha from ADEV slope mu/2: sigma^2 ~ tau^(-alpha-1) (SP 1065 tab. 6).
 
-    Slopes around -1 (white/flicker PM, i.e. angle quantization) map to alpha=+2;
-    alpha is clipped to [-2, 0] otherwise (the Greenhall EDF for the Allan
-    variance needs alpha > -3).
+    alpha is clipped to [-2, 0] (the Greenhall EDF for the Allan variance needs
+    alpha > -3); slopes below -0.75 (white/flicker PM, i.e. angle quantization)
+    map to alpha = +2, but only where ``precise`` says the slope is well
+    measured -- a noisy falling tail must not be given the huge white-PM EDF.
     """
     alpha = np.clip(np.round(-2.0 * slope - 1.0), -2, 0).astype(int)
-    alpha[slope < -0.75] = 2
+    if precise is not None:
+        alpha[(slope < -0.75) & precise] = 2
     return alpha
 
 
@@ -358,16 +364,25 @@ def overlapping_adev(rate: np.ndarray, sample_rate_hz: float, taus=None, *,
     m = np.round(taus_s * fs).astype(int)
     n_phase = n + 1  # allantools integrates freq to N+1 phase points
 
+    methods = set()
+
+    def edfs(alpha_arr: np.ndarray) -> np.ndarray:
+        out = np.empty_like(ad)
+        for i, (a_i, m_i) in enumerate(zip(alpha_arr, m)):
+            out[i], meth = _edf(int(a_i), int(m_i), n_phase)
+            methods.add(meth)
+        return out
+
     if noise_alpha is not None:
         alpha = np.full(m.shape, int(noise_alpha), dtype=int)
     else:
-        # noise ID from the local slope of the curve itself (no EDF yet: unweighted)
-        alpha = _alpha_from_slope(local_slope(taus_s, ad)[0])
-    edf = np.empty_like(ad)
-    methods = set()
-    for i, (a_i, m_i) in enumerate(zip(alpha, m)):
-        edf[i], meth = _edf(int(a_i), int(m_i), n_phase)
-        methods.add(meth)
+        # noise ID from the local slope of the curve itself; pass 1 without white PM
+        # gives EDFs for the slope spread, pass 2 admits white PM where it is precise
+        slope = local_slope(taus_s, ad)[0]
+        spread = local_slope(taus_s, ad, edfs(_alpha_from_slope(slope)))[1]
+        methods.clear()
+        alpha = _alpha_from_slope(slope, spread <= SLOPE_TOLERANCE)
+    edf = edfs(alpha)
     lo = np.empty_like(ad)
     hi = np.empty_like(ad)
     for i in range(ad.size):
@@ -390,8 +405,7 @@ def local_slope(taus: np.ndarray, adev: np.ndarray, edf: Optional[np.ndarray] = 
     tau (at least the two neighbours).  The spread uses var(ln sigma_hat) =
     1/(2 edf) (chi-squared, small-error limit) and treats the points as
     independent, which overstates it (neighbouring taus are positively
-    correlated), i.e. it errs on the permissive side; the significance tests in
-    :func:`fit_noise_terms` are what protect against false detections.
+    correlated), i.e. it errs on the strict side when used as a quality cut.
     """
     lt = np.log(taus)
     ly = np.log(adev)
@@ -431,30 +445,40 @@ def _nearest(taus: np.ndarray, idx: np.ndarray, tau: float) -> int:
 
 
 def _line_fit(taus: np.ndarray, adev: np.ndarray, edf: np.ndarray, idx: np.ndarray,
-              slope: float, tau_read: float) -> float:
+              slope: float, tau_read: float, other_var: np.ndarray) -> float:
     """Fixed-slope line sigma = A (tau/tau_read)**slope through the region, value A at tau_read.
 
-    Weighted mean of ln(sigma_i) - slope ln(tau_i/tau_read) with weights
-    1/(1/(2 edf_i) + eps**2): chi-squared variance of ln sigma_hat plus a
+    IEEE 952 Annex C: N = sigma(1 s) on the slope -1/2 line, K = sigma(3 s) on +1/2.
+    Weighted mean of ln(sigma_i') - slope ln(tau_i/tau_read), where
+    sigma_i'^2 = sigma_i^2 - other_var_i removes the (<= ~20 %) share of the
+    other identified line inside the region (capped at half the measured
+    variance), so a region edge near a crossover does not bias the line.
+    Weights 1/(1/(2 edf_i) + eps^2): chi-squared variance of ln sigma_hat plus a
     ``LINE_FIT_SYSTEMATIC`` floor so that the huge-EDF shortest taus (most exposed
     to sampling/filter effects) do not outvote the rest of the region.
-    IEEE 952 Annex C: N = sigma(1 s) on the slope -1/2 line, K = sigma(3 s) on +1/2.
     """
-    v = np.log(adev[idx]) - slope * np.log(taus[idx] / tau_read)
+    var = adev[idx] ** 2
+    var = var - np.clip(other_var[idx], 0.0, 0.5 * var)
+    v = 0.5 * np.log(var) - slope * np.log(taus[idx] / tau_read)
     w = 1.0 / (1.0 / (2.0 * edf[idx]) + LINE_FIT_SYSTEMATIC ** 2)
     return float(np.exp(np.sum(w * v) / np.sum(w)))
 
 
-def _lower_bound(adev: np.ndarray, edf: np.ndarray, level: float) -> np.ndarray:
-    """One-sided lower confidence limit of sigma: sqrt(edf / chi2_{level}(edf)) sigma (SP 1065 45)."""
-    return adev * np.sqrt(edf / scipy.stats.chi2.ppf(level, edf))
+def _bound(adev: np.ndarray, edf: np.ndarray, p: float) -> np.ndarray:
+    """Confidence limit sigma sqrt(edf / chi2_p(edf)) (SP 1065 eq. 45): lower for p > 1/2."""
+    return adev * np.sqrt(edf / scipy.stats.chi2.ppf(p, edf))
+
+
+def _rejects(pred: np.ndarray, lo: np.ndarray, hi: np.ndarray, idx: np.ndarray) -> bool:
+    """True if the model ``pred`` leaves the [lo, hi] band of the measurement at some idx."""
+    return bool(np.any((pred[idx] < lo[idx]) | (pred[idx] > hi[idx])))
 
 
 # Power-law Allan-variance model, sigma^2(tau) = sum_p c_p tau^p (IEEE 952 Annex C, eq. C.11):
 #   p=-2 quantization 3 Q^2/tau^2, p=-1 white rate N^2/tau, p=0 flicker (0.664 B)^2,
 #   p=+1 rate random walk K^2 tau/3, p=+2 rate ramp R^2 tau^2/2.
 _POWERS = np.array([-2, -1, 0, 1, 2])
-_I_WHITE, _I_FLICKER, _I_RRW = 1, 2, 3
+_I_WHITE, _I_FLICKER, _I_RRW, _I_RAMP = 1, 2, 3, 4
 
 
 def _fit_power_law(taus: np.ndarray, adev: np.ndarray, edf: np.ndarray,
@@ -499,10 +523,10 @@ def _model_slope(comp: np.ndarray) -> np.ndarray:
     return 0.5 * (_POWERS[:, None] * comp).sum(axis=0) / tot
 
 
-def _without(taus, ad, edf, sel, drop: int) -> np.ndarray:
-    """Allan variance at all taus of the model refitted on ``sel`` without term ``drop``."""
+def _without(taus, ad, edf, sel, drop: Tuple[int, ...]) -> np.ndarray:
+    """Allan variance at all taus of the model refitted on ``sel`` without the terms ``drop``."""
     use = np.ones(_POWERS.size, dtype=bool)
-    use[drop] = False
+    use[list(drop)] = False
     coef = _fit_power_law(taus[sel], ad[sel], edf[sel], use)
     return _components(taus, coef).sum(axis=0)
 
@@ -515,26 +539,32 @@ def fit_noise_terms(result: AllanResult, min_tau_s: Optional[float] = None,
     identifiability tests; a term the data do not show is None, with a reason
     and the upper bound the data support (from the 1-sigma upper CI limit).
 
-    1. N: local slope of the measured curve (:func:`local_slope`); the longest
-       run of >= ``MIN_LINE_POINTS`` taus with |s + 1/2| <= ``SLOPE_TOLERANCE``
-       (+ slope spread); a -1/2 line sigma = N/sqrt(tau) fitted there
-       (:func:`_line_fit`), read at tau = 1 s.  Shorter taus (e.g. shaped by an
-       anti-alias/demodulation filter) are excluded from steps 2-4.
+    1. -1/2 region from the local slope of the *measured* curve
+       (:func:`local_slope`): the longest run of >= ``MIN_LINE_POINTS`` taus with
+       |s + 1/2| <= ``SLOPE_TOLERANCE`` where the slope is also measured to
+       within ``SLOPE_TOLERANCE`` (so a few noisy long-tau points cannot fake a
+       white region).  Shorter taus (e.g. shaped by an anti-alias/demodulation
+       filter, which no power law describes) are excluded from the later steps.
     2. A non-negative power-law fit of the Allan variance (quantization, white,
        flicker, random walk, ramp; :func:`_fit_power_law`) classifies the rest:
        the flat region is where the flicker term is the largest and the model
        slope is within ``FLAT_SLOPE_TOLERANCE`` of 0; the +1/2 region is where
        the random-walk term is the largest and the slope is within
        ``SLOPE_TOLERANCE`` of +1/2.
-    3. K: a +1/2 line sigma = K sqrt(tau/3) fitted to the *measured* points of
-       the +1/2 region, read at tau = 3 s.
+    3. N: a -1/2 line sigma = N/sqrt(tau) fitted to the measured points of the
+       -1/2 region, read at tau = 1 s; K: a +1/2 line sigma = K sqrt(tau/3) on
+       the +1/2 region, read at tau = 3 s (:func:`_line_fit`).  Each line is
+       corrected for the small share of the other *identified* terms inside its
+       region (K line: the uncorrected -1/2 line; N line: the K line; both: the
+       fitted flicker floor if B is identified).
     4. B = sigma_min/0.664, sigma_min the smallest *measured* sigma in the flat
-       region, with its tau.
-    5. Significance (nested models): K (B) is kept only if, at some point of its
-       region (at tau_B), the one-sided ``SIGNIFICANCE_LEVEL`` lower limit of the
-       measured sigma is above the model refitted *without* that term -- e.g. a
-       minimum that white + random walk alone reproduce is their crossover, not
-       a bias-instability floor.
+       region among the taus with EDF >= ``MIN_EDF_BIAS_INSTABILITY``, with its
+       tau (the IEEE 952 reading; not corrected for the other terms).
+    5. Significance (nested models): K (B) is kept only if the model refitted
+       *without* that term (for K: nor the ramp) leaves the band between the
+       one-sided ``SIGNIFICANCE_LEVEL`` lower and upper limits of the measured
+       sigma somewhere in its region -- e.g. a minimum that white + random walk
+       alone reproduce is their crossover, not a bias-instability floor.
 
     CIs: the relative CI of the measured sigma at the region point nearest to
     1 s (N) / 3 s (K) / at tau_B (B).  The EDF-weighted line is in fact more
@@ -555,66 +585,43 @@ def fit_noise_terms(result: AllanResult, min_tau_s: Optional[float] = None,
     lo = result.adev_low_rad_s[keep]
     hi = result.adev_high_rad_s[keep]
     edf = result.edf[keep]
-    lo_sig = _lower_bound(ad, edf, SIGNIFICANCE_LEVEL)
+    lo_sig = _bound(ad, edf, SIGNIFICANCE_LEVEL)
+    hi_sig = _bound(ad, edf, 1.0 - SIGNIFICANCE_LEVEL)
     terms = NoiseTerms(ci_level=result.ci_level)
     span = 'tau %s..%s s' % (fmt_value(float(taus[0])), fmt_value(float(taus[-1])))
 
-    # ---- 1. ARW (white rate noise, slope -1/2), from the measured local slope
+    # ---- -1/2 region from the measured local slope
     slope, spread = local_slope(taus, ad, edf)
-    arw_region = _longest_run(np.abs(slope + 0.5) <= SLOPE_TOLERANCE + spread)
+    arw_region = _longest_run((np.abs(slope + 0.5) <= SLOPE_TOLERANCE)
+                              & (spread <= SLOPE_TOLERANCE))
     if arw_region.size < MIN_LINE_POINTS:
         terms.arw_reason = ('no slope -1/2 region of >= %d points in %s'
                             % (MIN_LINE_POINTS, span))
         terms.arw_upper_bound_rad_s_rthz = float(np.min(hi * np.sqrt(taus)))
         sel = np.ones(taus.size, dtype=bool)
     else:
-        n_val = _line_fit(taus, ad, edf, arw_region, -0.5, 1.0)
-        best = _nearest(taus, arw_region, 1.0)
-        terms.arw_rad_s_rthz = n_val
-        terms.arw_low_rad_s_rthz = n_val * float(lo[best] / ad[best])
-        terms.arw_high_rad_s_rthz = n_val * float(hi[best] / ad[best])
-        terms.arw_deg_rth = arw_rad_rts_to_deg_rth(n_val)
-        terms.rate_noise_density_rad_s_rthz = two_sided_to_one_sided_density(n_val)
-        terms.arw_fit_tau_min_s = float(taus[arw_region[0]])
-        terms.arw_fit_tau_max_s = float(taus[arw_region[-1]])
         sel = np.arange(taus.size) >= arw_region[0]
 
-    # ---- 2. classify the rest with the power-law model
+    # ---- classify the rest with the power-law model
     coef = _fit_power_law(taus[sel], ad[sel], edf[sel])
     comp = _components(taus, coef)
     mslope = _model_slope(comp)
     largest = np.argmax(comp, axis=0)
+    zero = np.zeros_like(taus)
+    has_arw = arw_region.size >= MIN_LINE_POINTS
+    # first -1/2 line without correction (only needed to correct the +1/2 line)
+    n0 = _line_fit(taus, ad, edf, arw_region, -0.5, 1.0, zero) if has_arw else 0.0
 
-    # ---- 3. RRW (slope +1/2)
-    rrw_region = _longest_run(sel & (largest == _I_RRW)
-                              & (np.abs(mslope - 0.5) <= SLOPE_TOLERANCE))
-    if rrw_region.size < MIN_LINE_POINTS:
-        terms.rate_random_walk_reason = ('no slope +1/2 region of >= %d points in %s'
-                                         % (MIN_LINE_POINTS, span))
-    else:
-        pred = _without(taus, ad, edf, sel, _I_RRW)
-        if not np.any(lo_sig[rrw_region] ** 2 > pred[rrw_region]):
-            terms.rate_random_walk_reason = (
-                'slope +1/2 points at tau %s..%s s are not significantly (%g %% one-sided) '
-                'above a fit without random walk' % (
-                    fmt_value(float(taus[rrw_region[0]])),
-                    fmt_value(float(taus[rrw_region[-1]])), 100 * SIGNIFICANCE_LEVEL))
-        else:
-            k_val = _line_fit(taus, ad, edf, rrw_region, +0.5, 3.0)
-            best = _nearest(taus, rrw_region, 3.0)
-            terms.rate_random_walk_rad_s2_rthz = k_val
-            terms.rate_random_walk_low_rad_s2_rthz = k_val * float(lo[best] / ad[best])
-            terms.rate_random_walk_high_rad_s2_rthz = k_val * float(hi[best] / ad[best])
-            terms.rate_random_walk_deg_h_rth = rrw_rad_s2_rthz_to_deg_h_rth(k_val)
-            terms.rrw_fit_tau_min_s = float(taus[rrw_region[0]])
-            terms.rrw_fit_tau_max_s = float(taus[rrw_region[-1]])
-    if terms.rate_random_walk_rad_s2_rthz is None:
-        terms.rate_random_walk_upper_bound_rad_s2_rthz = float(np.min(hi * np.sqrt(3.0 / taus)))
-
-    # ---- 4./5. bias instability (minimum of the flat region)
+    # ---- bias instability (minimum of the flat region), nested-model test
     flat = np.flatnonzero(sel & (largest == _I_FLICKER)
                           & (np.abs(mslope) <= FLAT_SLOPE_TOLERANCE))
-    if flat.size == 0:
+    flat_ok = flat[edf[flat] >= MIN_EDF_BIAS_INSTABILITY]
+    if flat.size and not flat_ok.size:
+        terms.bias_instability_reason = (
+            'flat region tau %s..%s s has no point with EDF >= %g (record too short to '
+            'read its minimum)' % (fmt_value(float(taus[flat[0]])),
+                                   fmt_value(float(taus[flat[-1]])), MIN_EDF_BIAS_INSTABILITY))
+    elif flat.size == 0:
         i_min = int(np.argmin(ad))
         where = ('the curve is still falling at the longest tau' if i_min == ad.size - 1
                  else 'curve minimum %s rad/s at tau = %s s'
@@ -623,14 +630,15 @@ def fit_noise_terms(result: AllanResult, min_tau_s: Optional[float] = None,
             'no flat region (flicker the largest term, |slope| <= %g) in %s; %s'
             % (FLAT_SLOPE_TOLERANCE, span, where))
     else:
-        i_min = int(flat[np.argmin(ad[flat])])
-        pred = float(np.sqrt(_without(taus, ad, edf, sel, _I_FLICKER)[i_min]))
-        if not lo_sig[i_min] > pred:
+        i_min = int(flat_ok[np.argmin(ad[flat_ok])])
+        pred = np.sqrt(_without(taus, ad, edf, sel, (_I_FLICKER,)))
+        if not _rejects(pred, lo_sig, hi_sig, flat):
             terms.bias_instability_reason = (
-                'flat-region minimum %s rad/s at tau = %s s is not significantly (%g %% '
-                'one-sided) above a fit without flicker noise (%s rad/s there)'
-                % (fmt_value(float(ad[i_min])), fmt_value(float(taus[i_min])),
-                   100 * SIGNIFICANCE_LEVEL, fmt_value(pred)))
+                'flat region tau %s..%s s (minimum %s rad/s at %s s) is consistent (%g %% '
+                'one-sided limits) with a fit without flicker noise, e.g. the -1/2 / +1/2 '
+                'crossover' % (fmt_value(float(taus[flat[0]])), fmt_value(float(taus[flat[-1]])),
+                               fmt_value(float(ad[i_min])), fmt_value(float(taus[i_min])),
+                               100 * SIGNIFICANCE_LEVEL))
         else:
             s_min = float(ad[i_min])
             b_val = s_min / FLICKER_FACTOR
@@ -642,4 +650,49 @@ def fit_noise_terms(result: AllanResult, min_tau_s: Optional[float] = None,
             terms.bias_instability_sigma_min_rad_s = s_min
     if terms.bias_instability_rad_s is None:
         terms.bias_instability_upper_bound_rad_s = float(np.min(hi) / FLICKER_FACTOR)
+
+    # ---- RRW (slope +1/2), nested-model test
+    rrw_region = _longest_run(sel & (largest == _I_RRW)
+                              & (np.abs(mslope - 0.5) <= SLOPE_TOLERANCE))
+    k_val = 0.0
+    if rrw_region.size < MIN_LINE_POINTS:
+        terms.rate_random_walk_reason = ('no slope +1/2 region of >= %d points in %s'
+                                         % (MIN_LINE_POINTS, span))
+    else:
+        pred = np.sqrt(_without(taus, ad, edf, sel, (_I_RRW, _I_RAMP)))
+        if not _rejects(pred, lo_sig, hi_sig, rrw_region):
+            terms.rate_random_walk_reason = (
+                'slope +1/2 points at tau %s..%s s are consistent (%g %% one-sided limits) '
+                'with a fit without random walk or ramp' % (
+                    fmt_value(float(taus[rrw_region[0]])),
+                    fmt_value(float(taus[rrw_region[-1]])), 100 * SIGNIFICANCE_LEVEL))
+        else:
+            other = n0 ** 2 / taus
+            if terms.bias_instability_rad_s is not None:
+                other = other + comp[_I_FLICKER]
+            k_val = _line_fit(taus, ad, edf, rrw_region, +0.5, 3.0, other)
+            best = _nearest(taus, rrw_region, 3.0)
+            terms.rate_random_walk_rad_s2_rthz = k_val
+            terms.rate_random_walk_low_rad_s2_rthz = k_val * float(lo[best] / ad[best])
+            terms.rate_random_walk_high_rad_s2_rthz = k_val * float(hi[best] / ad[best])
+            terms.rate_random_walk_deg_h_rth = rrw_rad_s2_rthz_to_deg_h_rth(k_val)
+            terms.rrw_fit_tau_min_s = float(taus[rrw_region[0]])
+            terms.rrw_fit_tau_max_s = float(taus[rrw_region[-1]])
+    if terms.rate_random_walk_rad_s2_rthz is None:
+        terms.rate_random_walk_upper_bound_rad_s2_rthz = float(np.min(hi * np.sqrt(3.0 / taus)))
+
+    # ---- ARW line, corrected for the identified +1/2 line and flicker floor
+    if has_arw:
+        other = k_val ** 2 * taus / 3.0
+        if terms.bias_instability_rad_s is not None:
+            other = other + comp[_I_FLICKER]
+        n_val = _line_fit(taus, ad, edf, arw_region, -0.5, 1.0, other)
+        best = _nearest(taus, arw_region, 1.0)
+        terms.arw_rad_s_rthz = n_val
+        terms.arw_low_rad_s_rthz = n_val * float(lo[best] / ad[best])
+        terms.arw_high_rad_s_rthz = n_val * float(hi[best] / ad[best])
+        terms.arw_deg_rth = arw_rad_rts_to_deg_rth(n_val)
+        terms.rate_noise_density_rad_s_rthz = two_sided_to_one_sided_density(n_val)
+        terms.arw_fit_tau_min_s = float(taus[arw_region[0]])
+        terms.arw_fit_tau_max_s = float(taus[arw_region[-1]])
     return terms
