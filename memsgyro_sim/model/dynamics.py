@@ -27,8 +27,8 @@ class Dynamics:
         self.zero_noise = np.zeros((len(m.el_rho), 6))
         self.zero_volts = np.zeros(self.n_sources)
         self.floor = 0.5 * m.device.contact_gap_fraction
-        self._args = (m.mass, m.inertia, np.linalg.inv(m.inertia), m.cg, m.el_rho, m.el_K,
-                      m.el_C)
+        self.inertia_inv = np.linalg.inv(m.inertia)
+        self._args = (m.mass, m.inertia, self.inertia_inv, m.cg, m.el_rho, m.el_K, m.el_C)
         e = m.electrodes
         self._el = (e.rho, e.weight, e.axis, e.sign, e.gap, e.source)
 

@@ -15,13 +15,17 @@ right-hand side with scipy's DOP853 at tight tolerance for verification.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Optional
 
 import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
+from memsgyro_sim.analysis.equilibrium import state_scales
+from memsgyro_sim.jit import kernel
 from memsgyro_sim.model.dynamics import Dynamics
+from memsgyro_sim.model.electrostatics import min_gap_fraction
+from memsgyro_sim.model.equations_of_motion import rhs
+from memsgyro_sim.model.kinematics import rotation_matrix
 from memsgyro_sim.sim.inputs import Inputs
 
 
@@ -42,6 +46,41 @@ class Trajectory:
     y: np.ndarray
 
 
+@kernel
+def lawson_steps(y, h, E, Eh, L, mass, inertia, inertia_inv, cg, el_rho, el_K, el_C, noise,
+                 q_rho, q_w, q_axis, q_sign, q_gap, q_src, g_floor, contact, volts, acc, rate,
+                 racc, out):
+    """n = out.shape[0] Lawson-RK4 steps of size h from y; inputs tabulated at half steps.
+
+    volts, acc, rate, racc hold the voltages and the frame's acceleration, angular rate and
+    angular acceleration at t0 + k h / 2, k = 0..2n; noise[i] is held over step i. Stage
+    derivatives are N = f - L y. Returns the index of the first step that ends in contact
+    (smallest gap fraction below `contact`), or -1.
+    """
+    n = out.shape[0]
+    for i in range(n):
+        nz = noise[i]
+        s0, s1, s2 = 2 * i, 2 * i + 1, 2 * i + 2
+        k1 = rhs(y, mass, inertia, inertia_inv, cg, el_rho, el_K, el_C, nz, q_rho, q_w, q_axis,
+                 q_sign, q_gap, q_src, g_floor, volts[s0], acc[s0], rate[s0], racc[s0]) - L @ y
+        u = Eh @ (y + 0.5 * h * k1)
+        k2 = rhs(u, mass, inertia, inertia_inv, cg, el_rho, el_K, el_C, nz, q_rho, q_w, q_axis,
+                 q_sign, q_gap, q_src, g_floor, volts[s1], acc[s1], rate[s1], racc[s1]) - L @ u
+        u = Eh @ y + 0.5 * h * k2
+        k3 = rhs(u, mass, inertia, inertia_inv, cg, el_rho, el_K, el_C, nz, q_rho, q_w, q_axis,
+                 q_sign, q_gap, q_src, g_floor, volts[s1], acc[s1], rate[s1], racc[s1]) - L @ u
+        u = E @ y + h * (Eh @ k3)
+        k4 = rhs(u, mass, inertia, inertia_inv, cg, el_rho, el_K, el_C, nz, q_rho, q_w, q_axis,
+                 q_sign, q_gap, q_src, g_floor, volts[s2], acc[s2], rate[s2], racc[s2]) - L @ u
+        y = E @ y + h / 6.0 * (E @ k1 + 2.0 * (Eh @ (k2 + k3)) + k4)
+        out[i] = y
+        if q_gap.shape[0] > 0 and contact > 0.0:
+            if min_gap_fraction(rotation_matrix(y[0:3]), y[3:6], q_rho, q_axis, q_sign,
+                                q_gap) < contact:
+                return i
+    return -1
+
+
 class LawsonRK4:
     """Fixed-step integrating-factor RK4 for dy/dt = L y + N(t, y)."""
 
@@ -50,69 +89,84 @@ class LawsonRK4:
             raise ValueError(f'time step must be > 0 s, got {dt}')
         self.dyn = dynamics
         self.L = dynamics.model.linear_system()
-        self._set_dt(dt)
-
-    def _set_dt(self, dt: float) -> None:
         self.dt = dt
-        self.E = expm(self.L * dt)
-        self.Eh = expm(self.L * dt / 2)
+        self._props = {}
 
-    def remainder(self, t: float, y: np.ndarray, inputs: Inputs, noise) -> np.ndarray:
-        a, w, g = inputs.frame(t)
-        return self.dyn(y, inputs.volts(t), a, w, g, noise) - self.L @ y
+    def propagators(self, h: float) -> tuple[np.ndarray, np.ndarray]:
+        """(expm(L h), expm(L h / 2)), cached per step size."""
+        if h not in self._props:
+            self._props[h] = (expm(self.L * h), expm(self.L * h / 2))
+        return self._props[h]
 
-    def step(self, t: float, y: np.ndarray, inputs: Inputs, noise=None,
-             h: Optional[float] = None) -> np.ndarray:
-        """One step of size h (default dt) from (t, y); noise is held over the step."""
-        if h is None or h == self.dt:
-            E, Eh, h = self.E, self.Eh, self.dt
-        else:
-            E, Eh = expm(self.L * h), expm(self.L * h / 2)
-        N = self.remainder
-        k1 = N(t, y, inputs, noise)
-        k2 = N(t + h / 2, Eh @ (y + h / 2 * k1), inputs, noise)
-        ey = Eh @ y
-        k3 = N(t + h / 2, ey + h / 2 * k2, inputs, noise)
-        k4 = N(t + h, E @ y + h * (Eh @ k3), inputs, noise)
-        return E @ y + h / 6 * (E @ k1 + 2 * Eh @ (k2 + k3) + k4)
+    def steps(self, y, h, volts, acc, rate, racc, noise=None, stop_on_contact=True):
+        """Run len(volts) // 2 steps with tabulated inputs; returns (states, contact index)."""
+        n = (volts.shape[0] - 1) // 2
+        E, Eh = self.propagators(h)
+        out = np.empty((n, 12))
+        if noise is None:
+            noise = np.zeros((n,) + self.dyn.zero_noise.shape)
+        contact = self.dyn.model.device.contact_gap_fraction if stop_on_contact else 0.0
+        m = self.dyn.model
+        e = m.electrodes
+        hit = lawson_steps(np.asarray(y, float), h, E, Eh, self.L, m.mass, m.inertia,
+                           self.dyn.inertia_inv, m.cg, m.el_rho, m.el_K, m.el_C, noise, e.rho,
+                           e.weight, e.axis, e.sign, e.gap, e.source, self.dyn.floor, contact,
+                           volts, acc, rate, racc, out)
+        return out, hit
 
     def run(self, inputs: Inputs, t_end: float, y0=None, t0: float = 0.0,
-            sample_every: int = 1, stop_on_contact: bool = True,
-            callback: Optional[Callable] = None) -> Trajectory:
+            sample_every: int = 1, stop_on_contact: bool = True) -> Trajectory:
         """Integrate from t0 to t_end; steps are shortened to land on input discontinuities."""
         y = np.zeros(12) if y0 is None else np.array(y0, float)
-        breaks = inputs.breakpoints(t0, t_end) + [t_end]
-        ts, ys = [t0], [y.copy()]
-        t, n = t0, 0
-        for b in breaks:
-            while t < b - 1e-12 * max(1.0, abs(b)):
-                h = min(self.dt, b - t)
-                if b - (t + h) < 1e-9 * self.dt:
-                    h = b - t
-                y = self.step(t, y, inputs, h=h)
-                t = b if h == b - t else t + h
-                n += 1
-                if stop_on_contact and self.dyn.model.electrodes.gap.size:
-                    g = self.dyn.min_gap_fraction(y)
-                    if g < self.dyn.model.device.contact_gap_fraction or not np.isfinite(g):
-                        raise PullIn(t, y, g)
-                if not np.all(np.isfinite(y)):
-                    raise FloatingPointError(f'state became non-finite at t = {t:.6g} s')
-                if n % sample_every == 0 or t >= t_end:
-                    ts.append(t)
-                    ys.append(y.copy())
-                if callback is not None:
-                    callback(t, y)
-        return Trajectory(np.array(ts), np.array(ys))
+        ts, ys = [np.array([t0])], [y[None, :]]
+        edges = [t0] + inputs.breakpoints(t0, t_end) + [t_end]
+        count = 0
+        for a, b in zip(edges[:-1], edges[1:]):
+            n_full = int(np.floor((b - a) / self.dt * (1 + 1e-12)))
+            rest = (b - a) - n_full * self.dt
+            pieces = [(self.dt, n_full)] + ([(rest, 1)] if rest > 1e-9 * self.dt else [])
+            start = a
+            for h, n in pieces:
+                if n == 0:
+                    continue
+                tt = start + 0.5 * h * np.arange(2 * n + 1)
+                # Evaluate just inside the segment at its ends, so jumps land on the edges.
+                tt[0], tt[-1] = min(tt[0] + 1e-12 * h, b), tt[-1] - 1e-12 * h
+                volts = np.array([inputs.volts(t) for t in tt]).reshape(len(tt), -1)
+                frames = [inputs.frame(t) for t in tt]
+                acc, rate, racc = (np.array([f[j] for f in frames]) for j in range(3))
+                states, hit = self.steps(y, h, volts, acc, rate, racc,
+                                         stop_on_contact=stop_on_contact)
+                times = start + h * np.arange(1, n + 1)
+                if hit >= 0:
+                    raise PullIn(float(times[hit]), states[hit],
+                                 self.dyn.min_gap_fraction(states[hit]))
+                if not np.all(np.isfinite(states[-1])):
+                    raise FloatingPointError(f'state became non-finite before t = {b:.6g} s')
+                idx = np.arange(count + 1, count + n + 1)
+                keep = idx % sample_every == 0
+                ts.append(times[keep])
+                ys.append(states[keep])
+                count += n
+                y = states[-1]
+                start = start + n * h
+        if ts[-1].size == 0 or ts[-1][-1] != start:
+            ts.append(np.array([start]))
+            ys.append(y[None, :])
+        return Trajectory(np.concatenate(ts), np.concatenate(ys))
 
 
 def reference_solution(dynamics: Dynamics, inputs: Inputs, t_eval: np.ndarray, y0=None,
-                       rtol: float = 1e-10, atol: float = 1e-20) -> Trajectory:
+                       rtol: float = 1e-10, atol=None) -> Trajectory:
     """The same equations by scipy's DOP853 (adaptive, 8th order), for verification.
 
-    The states are micro-scale (1e-6 m, 1e-3 rad), so atol defaults far below them and
-    rtol controls the error. Input discontinuities restart the solver.
+    The states are micro-scale, so a plain absolute tolerance is either meaningless or makes
+    the solver chase round-off in coordinates that stay near zero; atol defaults to rtol
+    times each state's typical magnitude (`state_scales`). Input discontinuities restart
+    the solver.
     """
+    if atol is None:
+        atol = rtol * state_scales(dynamics)
     y = np.zeros(12) if y0 is None else np.array(y0, float)
     t0, t1 = float(t_eval[0]), float(t_eval[-1])
     breaks = [t0] + inputs.breakpoints(t0, t1) + [t1]
