@@ -10,7 +10,6 @@ bottom face lies in the plane z = body.z_bottom; its outline is given in x-y.
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Annotated, Any, Literal, Optional, Union, get_args, get_origin
 
@@ -605,24 +604,7 @@ def device_from_dict(data: dict, source: str = '<dict>') -> Device:
         dev = Device.model_validate(data)
     except ValidationError as err:
         raise DeviceError(format_validation_error(source, err)) from None
-    _check_finite(dev, source)
     return dev
-
-
-def _check_finite(dev: Device, source: str) -> None:
-    def walk(obj, path):
-        if isinstance(obj, float) and not math.isfinite(obj):
-            raise DeviceError(f'{source}: {path}: must be a finite number (got {obj})')
-        if isinstance(obj, BaseModel):
-            for k in type(obj).model_fields:
-                walk(getattr(obj, k), f'{path}.{k}' if path else k)
-        elif isinstance(obj, (list, tuple)):
-            for i, v in enumerate(obj):
-                walk(v, f'{path}.{i}')
-        elif isinstance(obj, dict):
-            for k, v in obj.items():
-                walk(v, f'{path}.{k}')
-    walk(dev, '')
 
 
 class _UniqueKeyLoader(yaml.SafeLoader):
