@@ -60,3 +60,25 @@ electrodes:
     gap: 3.0e-6
     source: sense_bias
     quadrature: 4
+gyro:
+  # Rate input along the beams (x); drive out of plane (z), Coriolis sense in plane (y).
+  # The electronics (set-points, loop bandwidths, pick-off noise) are assumed, not from the paper.
+  rate_axis: x
+  drive:
+    mode: closed_loop
+    source: drive
+    dof: z
+    dc_bias: 5.0               # V
+    amplitude_setpoint: 1.0e-6 # m, a tenth of the 10 um gap
+    supply_limit: 5.0          # V: the AC amplitude the AGC may apply (peak 10 V < static pull-in 18.7 V)
+    pll_bandwidth: 20.0        # Hz
+    agc_bandwidth: 10.0        # Hz
+  sense:
+    dof: y
+    bias_source: sense_bias
+    dc_bias: 0.0               # V (the side electrodes tune the sense mode down; see `memsgyro modes`)
+    pickoff:
+      kind: optical            # the MIDOS readout of the seed paper
+      displacement_noise: 1.0e-13   # m/sqrt(Hz), assumed shot-noise floor
+    bandwidth: 100.0           # Hz
+    output_rate: 1000.0        # Hz

@@ -15,13 +15,12 @@ from typing import Annotated, Any, Literal, Optional, Union, get_args, get_origi
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, Strict, StrictBool, StrictInt, ValidationError
+from pydantic import BaseModel, Field, StrictBool, StrictInt, ValidationError
 from pydantic import field_validator, model_validator
 
-# Numbers are strict: YAML ints are accepted, strings and booleans are not ('1e-6' without a
-# decimal point is a string in YAML 1.1 and must not slip through as a number).
-Real = Annotated[float, Strict()]
-Vec3 = tuple[Real, Real, Real]
+from memsgyro_sim.model.gyro_config import GyroConfig
+from memsgyro_sim.model.schema_types import Real, StrictModel, Vec3, unit
+
 Interval = Annotated[tuple[Real, Real], Field(description='[low, high]',
                                               json_schema_extra={'unit': 'm'})]
 
@@ -47,25 +46,18 @@ class KeyPathError(ValueError):
         self.problems = problems
 
 
-def _unit(unit: str, **extra) -> dict:
-    return {'unit': unit, **extra}
 
 
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra='forbid', frozen=True, populate_by_name=True,
-                              allow_inf_nan=False)
-
-
-class Material(_Strict):
+class Material(StrictModel):
     """Linear-elastic isotropic material: E with either Poisson's ratio or the shear modulus."""
 
-    youngs_modulus: Real = Field(gt=0, le=1e13, json_schema_extra=_unit('Pa'),
+    youngs_modulus: Real = Field(gt=0, le=1e13, json_schema_extra=unit('Pa'),
                                  description="Young's modulus E")
-    poisson_ratio: Optional[Real] = Field(None, gt=-1.0, lt=0.5, json_schema_extra=_unit('1'),
+    poisson_ratio: Optional[Real] = Field(None, gt=-1.0, lt=0.5, json_schema_extra=unit('1'),
                                           description="Poisson's ratio; G = E/(2(1+nu))")
-    shear_modulus: Optional[Real] = Field(None, gt=0, le=1e13, json_schema_extra=_unit('Pa'),
+    shear_modulus: Optional[Real] = Field(None, gt=0, le=1e13, json_schema_extra=unit('Pa'),
                                           description='shear modulus G (instead of nu)')
-    density: Optional[Real] = Field(None, gt=0, le=1e5, json_schema_extra=_unit('kg/m^3'),
+    density: Optional[Real] = Field(None, gt=0, le=1e5, json_schema_extra=unit('kg/m^3'),
                                     description='mass density, for reference (the body '
                                     'mass uses body.density)')
 
@@ -89,7 +81,7 @@ def _low_high(cls, v):
     return v
 
 
-class Rectangle(_Strict):
+class Rectangle(StrictModel):
     """Axis-aligned rectangle in the chip plane."""
 
     x: Interval = Field(description='[xmin, xmax]')
@@ -128,12 +120,12 @@ def _polygon_problem(v: np.ndarray) -> str:
     return ''
 
 
-class Outline(_Strict):
+class Outline(StrictModel):
     """Planar outline of the body: a rectangle or a simple polygon (counter-clockwise or not)."""
 
     rectangle: Optional[Rectangle] = Field(None, description='axis-aligned rectangle')
     polygon: Optional[list[tuple[Real, Real]]] = Field(
-        None, min_length=3, json_schema_extra=_unit('m'),
+        None, min_length=3, json_schema_extra=unit('m'),
         description='vertices [[x, y], ...] of a simple polygon, either orientation')
 
     @model_validator(mode='after')
@@ -152,7 +144,7 @@ class Outline(_Strict):
         return np.asarray(self.polygon, float)
 
 
-class Box(_Strict):
+class Box(StrictModel):
     """Bounding box of a body given by its mass properties (for electrode/film placement)."""
 
     x: Interval = Field(description='[xmin, xmax]')
@@ -162,23 +154,23 @@ class Box(_Strict):
     _ordered = field_validator('x', 'y', 'z')(_low_high)
 
 
-class Body(_Strict):
+class Body(StrictModel):
     """The rigid proof mass: an extruded outline, or mass properties given directly."""
 
     outline: Optional[Outline] = Field(None, description='planar outline in x-y (outline '
                                        'bodies); give exactly one of rectangle or polygon')
-    thickness: Optional[Real] = Field(None, gt=0, le=0.01, json_schema_extra=_unit('m'),
+    thickness: Optional[Real] = Field(None, gt=0, le=0.01, json_schema_extra=unit('m'),
                                       description='extrusion along z (outline bodies)')
-    density: Optional[Real] = Field(None, gt=0, le=1e5, json_schema_extra=_unit('kg/m^3'),
+    density: Optional[Real] = Field(None, gt=0, le=1e5, json_schema_extra=unit('kg/m^3'),
                                     description='mass density (outline bodies)')
-    z_bottom: Real = Field(0.0, ge=-0.01, le=0.01, json_schema_extra=_unit('m'),
+    z_bottom: Real = Field(0.0, ge=-0.01, le=0.01, json_schema_extra=unit('m'),
                            description='z of the bottom face (outline bodies)')
-    mass: Optional[Real] = Field(None, gt=0, le=1.0, json_schema_extra=_unit('kg'),
+    mass: Optional[Real] = Field(None, gt=0, le=1.0, json_schema_extra=unit('kg'),
                                  description='mass (direct bodies)')
-    cg: Optional[Vec3] = Field(None, json_schema_extra=_unit('m'),
+    cg: Optional[Vec3] = Field(None, json_schema_extra=unit('m'),
                                description='centre of mass (direct bodies)')
     inertia: Optional[tuple[Vec3, Vec3, Vec3]] = Field(
-        None, json_schema_extra=_unit('kg m^2'),
+        None, json_schema_extra=unit('kg m^2'),
         description='3x3 inertia tensor about the CG, device axes; symmetric, positive '
         'definite (direct bodies)')
     extent: Optional[Box] = Field(None, description='bounding box, for placing films and '
@@ -208,24 +200,24 @@ class Body(_Strict):
                          f'(mass, cg, inertia, extent); got ({", ".join(given)})')
 
 
-class Beam(_Strict):
+class Beam(StrictModel):
     """A straight prismatic beam clamped to the frame at one end and to the body at the other."""
 
     name: str = Field(description='unique among beams, bushings, films and electrodes')
-    frame_point: Vec3 = Field(json_schema_extra=_unit('m'), description='clamp on the frame')
-    body_point: Vec3 = Field(json_schema_extra=_unit('m'), description='attachment on the body')
-    axis: Optional[Vec3] = Field(None, json_schema_extra=_unit('1'),
+    frame_point: Vec3 = Field(json_schema_extra=unit('m'), description='clamp on the frame')
+    body_point: Vec3 = Field(json_schema_extra=unit('m'), description='attachment on the body')
+    axis: Optional[Vec3] = Field(None, json_schema_extra=unit('1'),
                                  description='unit vector frame->body; derived if omitted, '
                                  'checked if given')
-    length: Optional[Real] = Field(None, gt=0, le=0.1, json_schema_extra=_unit('m'),
+    length: Optional[Real] = Field(None, gt=0, le=0.1, json_schema_extra=unit('m'),
                                    description='derived from the points if omitted, checked '
                                    'against them (1e-6 relative) if given')
-    width: Real = Field(gt=0, le=0.01, json_schema_extra=_unit('m'),
+    width: Real = Field(gt=0, le=0.01, json_schema_extra=unit('m'),
                         description='cross-section along width_direction')
-    thickness: Real = Field(gt=0, le=0.01, json_schema_extra=_unit('m'),
+    thickness: Real = Field(gt=0, le=0.01, json_schema_extra=unit('m'),
                             description='cross-section along axis x width_direction')
     width_direction: Optional[Vec3] = Field(
-        None, json_schema_extra=_unit('1'),
+        None, json_schema_extra=unit('1'),
         description='direction of the width; projected normal to the axis and normalised; '
         'default z x axis (required for a beam along z)')
     material: Union[str, Material] = Field(description='name in `materials`, or an inline '
@@ -278,15 +270,15 @@ class Beam(_Strict):
 SixBySix = tuple[tuple[Real, Real, Real, Real, Real, Real], ...]
 
 
-class Bushing(_Strict):
+class Bushing(StrictModel):
     """An explicit 6x6 stiffness (and damping) at a body point; device axes, ux uy uz rx ry rz."""
 
     name: str = Field(description='unique among beams, bushings, films and electrodes')
-    point: Vec3 = Field(json_schema_extra=_unit('m'), description='attachment point on the body')
-    stiffness: SixBySix = Field(json_schema_extra=_unit('N/m, N/rad; N, N m/rad'),
+    point: Vec3 = Field(json_schema_extra=unit('m'), description='attachment point on the body')
+    stiffness: SixBySix = Field(json_schema_extra=unit('N/m, N/rad; N, N m/rad'),
                                 description='6x6, rows and columns ux uy uz rx ry rz; '
                                 'symmetric, positive semi-definite')
-    damping: Optional[SixBySix] = Field(None, json_schema_extra=_unit('N s/m, N s/rad; N s, '
+    damping: Optional[SixBySix] = Field(None, json_schema_extra=unit('N s/m, N s/rad; N s, '
                                                                       'N m s/rad'),
                                         description='6x6, same layout; symmetric, positive '
                                         'semi-definite; none if omitted')
@@ -306,16 +298,16 @@ class Bushing(_Strict):
         return v
 
 
-class FacePatch(_Strict):
+class FacePatch(StrictModel):
     """A rectangle on one face of the body, in that face's two in-plane axes."""
 
     face: Literal['bottom', 'top', 'x-', 'x+', 'y-', 'y+'] = Field(
         'bottom', description='the body face it faces')
     extent: dict[Literal['x', 'y', 'z'], Interval] = Field(
-        json_schema_extra=_unit('m'),
+        json_schema_extra=unit('m'),
         description='[low, high] of the two in-face coordinates, e.g. {x: [..], y: [..]} '
         'for bottom; must lie on the face')
-    gap: Real = Field(gt=0, le=1e-3, json_schema_extra=_unit('m'),
+    gap: Real = Field(gt=0, le=1e-3, json_schema_extra=unit('m'),
                       description='nominal gap to the fixed counter-surface')
 
     @model_validator(mode='after')
@@ -334,21 +326,21 @@ class SqueezeFilm(FacePatch):
     """Gas film between a body face and the fixed substrate (Blech squeeze + Couette slide)."""
 
     name: str = Field(description='unique among beams, bushings, films and electrodes')
-    pressure: Optional[Real] = Field(None, gt=0, le=1e7, json_schema_extra=_unit('Pa'),
+    pressure: Optional[Real] = Field(None, gt=0, le=1e7, json_schema_extra=unit('Pa'),
                                      description='ambient pressure; default environment')
-    temperature: Optional[Real] = Field(None, gt=0, le=2000, json_schema_extra=_unit('K'),
+    temperature: Optional[Real] = Field(None, gt=0, le=2000, json_schema_extra=unit('K'),
                                         description='gas temperature; default environment')
-    viscosity: Real = Field(1.846e-5, gt=0, le=1.0, json_schema_extra=_unit('Pa s'),
+    viscosity: Real = Field(1.846e-5, gt=0, le=1.0, json_schema_extra=unit('Pa s'),
                             description='dynamic viscosity (air, 300 K)')
-    mean_free_path: Real = Field(0.068e-6, gt=0, le=1.0, json_schema_extra=_unit('m'),
+    mean_free_path: Real = Field(0.068e-6, gt=0, le=1.0, json_schema_extra=unit('m'),
                                  description='mean free path at mean_free_path_pressure')
     mean_free_path_pressure: Real = Field(101325.0, gt=0, le=1e7,
-                                          json_schema_extra=_unit('Pa'),
+                                          json_schema_extra=unit('Pa'),
                                           description='pressure at which mean_free_path is '
                                           'given; it scales as 1/pressure')
     rarefaction: StrictBool = Field(True, description='Veijola effective viscosity on/off')
     slide_damping: StrictBool = Field(True, description='Couette damping of in-plane motion')
-    frequency: Optional[Real] = Field(None, gt=0, le=1e9, json_schema_extra=_unit('Hz'),
+    frequency: Optional[Real] = Field(None, gt=0, le=1e9, json_schema_extra=unit('Hz'),
                                       description='operating frequency; default: the mode '
                                       'that moves the film most')
 
@@ -359,20 +351,20 @@ class Electrode(FacePatch):
     name: str = Field(description='unique among beams, bushings, films and electrodes')
     source: str = Field(description='voltage source name (e.g. drive, sense_bias); '
                         'electrodes may share one')
-    quadrature: StrictInt = Field(8, ge=1, le=64, json_schema_extra=_unit('1'),
+    quadrature: StrictInt = Field(8, ge=1, le=64, json_schema_extra=unit('1'),
                                   description='Gauss-Legendre points per in-face direction')
 
 
-class Environment(_Strict):
+class Environment(StrictModel):
     """Ambient conditions shared by films and noise."""
 
-    temperature: Real = Field(300.0, gt=0, le=2000, json_schema_extra=_unit('K'),
+    temperature: Real = Field(300.0, gt=0, le=2000, json_schema_extra=unit('K'),
                               description='ambient temperature')
-    pressure: Real = Field(101325.0, gt=0, le=1e7, json_schema_extra=_unit('Pa'),
+    pressure: Real = Field(101325.0, gt=0, le=1e7, json_schema_extra=unit('Pa'),
                            description='ambient (package) pressure')
 
 
-class Device(_Strict):
+class Device(StrictModel):
     """A complete device: body, suspension, films, electrodes and environment."""
 
     name: str = Field(description='device name')
@@ -386,8 +378,11 @@ class Device(_Strict):
     squeeze_films: list[SqueezeFilm] = Field([], description='gas films under body faces')
     electrodes: list[Electrode] = Field([], description='fixed plates facing body faces')
     contact_gap_fraction: Real = Field(
-        0.05, gt=0, lt=1, json_schema_extra=_unit('1'),
+        0.05, gt=0, lt=1, json_schema_extra=unit('1'),
         description='a gap below this fraction of nominal counts as contact (pull-in)')
+    gyro: Optional[GyroConfig] = Field(None, description='vibratory-gyroscope electronics: '
+                                       'drive loop, pick-offs, demodulation, noise (absent: '
+                                       'the device is not run as a gyroscope)')
 
     @model_validator(mode='after')
     def _cross_checks(self):
@@ -411,6 +406,14 @@ class Device(_Strict):
                 if bad:
                     problems.append(((kind, i, 'extent'),
                                      f'{patch.name!r} lies outside the body: {bad}'))
+        sources = {e.source for e in self.electrodes}
+        checks = (((('gyro', 'drive', 'source'), self.gyro.drive.source),
+                   (('gyro', 'sense', 'bias_source'), self.gyro.sense.bias_source))
+                  if self.gyro is not None else ())
+        for key, name in checks:
+            if name is not None and name not in sources:
+                problems.append((key, f'no electrode is driven by source {name!r}; '
+                                 f'sources: {sorted(sources)}'))
         if problems:
             raise KeyPathError(problems)
         return self
