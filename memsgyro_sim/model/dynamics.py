@@ -31,6 +31,9 @@ class Dynamics:
         self._args = (m.mass, m.inertia, self.inertia_inv, m.cg, m.el_rho, m.el_K, m.el_C)
         e = m.electrodes
         self._el = (e.rho, e.weight, e.axis, e.sign, e.gap, e.source)
+        # Everything `equations_of_motion.rhs` needs besides state, noise and inputs, for
+        # compiled callers (integrator.device_rhs).
+        self.kernel_args = (*self._args, *self._el, self.floor)
 
     def __call__(self, y, volts=None, a_frame=ZERO3, w_frame=ZERO3, g_frame=ZERO3, noise=None):
         return rhs(y, *self._args, self.zero_noise if noise is None else noise, *self._el,

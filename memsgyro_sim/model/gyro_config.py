@@ -62,7 +62,7 @@ class DriveConfig(StrictModel):
                                 description='AGC loop crossover frequency')
     detector_bandwidth: Real = Field(
         200.0, gt=0, le=1e5, json_schema_extra=unit('Hz'),
-        description='corner of the 2nd-order Butterworth low-pass in the drive demodulator')
+        description='corner of the 4th-order Butterworth low-pass in the drive demodulator')
     lock_phase_tolerance: Real = Field(0.02, gt=0, le=1.5, json_schema_extra=unit('rad'),
                                        description='|phase error| below which the PLL counts '
                                        'as locked')

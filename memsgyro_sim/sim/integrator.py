@@ -47,37 +47,54 @@ class Trajectory:
 
 
 @kernel
-def lawson_steps(y, h, E, Eh, L, mass, inertia, inertia_inv, cg, el_rho, el_K, el_C, noise,
-                 q_rho, q_w, q_axis, q_sign, q_gap, q_src, g_floor, contact, volts, acc, rate,
-                 racc, out):
-    """n = out.shape[0] Lawson-RK4 steps of size h from y; inputs tabulated at half steps.
+def device_rhs(y, dev, noise, volts, acc, rate, racc):
+    """`equations_of_motion.rhs` with the device arrays packed as `Dynamics.kernel_args`."""
+    return rhs(y, dev[0], dev[1], dev[2], dev[3], dev[4], dev[5], dev[6], noise, dev[7],
+               dev[8], dev[9], dev[10], dev[11], dev[12], dev[13], volts, acc, rate, racc)
 
-    volts, acc, rate, racc hold the voltages and the frame's acceleration, angular rate and
-    angular acceleration at t0 + k h / 2, k = 0..2n; noise[i] is held over step i. Stage
-    derivatives are N = f - L y. Returns the index of the first step that ends in contact
+
+@kernel
+def lawson_step(y, h, E, Eh, L, dev, noise, v0, v1, v2, a0, a1, a2, w0, w1, w2, g0, g1, g2):
+    """One Lawson-RK4 step of size h from y; inputs (volts v, frame acceleration a, rate w,
+    angular acceleration g) at the start, middle and end of the step; noise held over it.
+
+    Integrating-factor RK4 (Lawson 1967): stage derivatives N = f - L y are carried with
+    E = expm(L h) and Eh = expm(L h / 2), so L is integrated exactly.
+    """
+    k1 = device_rhs(y, dev, noise, v0, a0, w0, g0) - L @ y
+    u = Eh @ (y + 0.5 * h * k1)
+    k2 = device_rhs(u, dev, noise, v1, a1, w1, g1) - L @ u
+    u = Eh @ y + 0.5 * h * k2
+    k3 = device_rhs(u, dev, noise, v1, a1, w1, g1) - L @ u
+    u = E @ y + h * (Eh @ k3)
+    k4 = device_rhs(u, dev, noise, v2, a2, w2, g2) - L @ u
+    return E @ y + h / 6.0 * (E @ k1 + 2.0 * (Eh @ (k2 + k3)) + k4)
+
+
+@kernel
+def in_contact(y, dev, contact):
+    """Whether the smallest electrode gap over nominal is below `contact` (0 disables)."""
+    if dev[11].shape[0] == 0 or contact <= 0.0:
+        return False
+    return min_gap_fraction(rotation_matrix(y[0:3]), y[3:6], dev[7], dev[9], dev[10],
+                            dev[11]) < contact
+
+
+@kernel
+def lawson_steps(y, h, E, Eh, L, dev, noise, contact, volts, acc, rate, racc, out):
+    """n = out.shape[0] steps from y with inputs tabulated at t0 + k h / 2, k = 0..2n.
+
+    noise[i] is held over step i. Returns the index of the first step that ends in contact
     (smallest gap fraction below `contact`), or -1.
     """
-    n = out.shape[0]
-    for i in range(n):
-        nz = noise[i]
+    for i in range(out.shape[0]):
         s0, s1, s2 = 2 * i, 2 * i + 1, 2 * i + 2
-        k1 = rhs(y, mass, inertia, inertia_inv, cg, el_rho, el_K, el_C, nz, q_rho, q_w, q_axis,
-                 q_sign, q_gap, q_src, g_floor, volts[s0], acc[s0], rate[s0], racc[s0]) - L @ y
-        u = Eh @ (y + 0.5 * h * k1)
-        k2 = rhs(u, mass, inertia, inertia_inv, cg, el_rho, el_K, el_C, nz, q_rho, q_w, q_axis,
-                 q_sign, q_gap, q_src, g_floor, volts[s1], acc[s1], rate[s1], racc[s1]) - L @ u
-        u = Eh @ y + 0.5 * h * k2
-        k3 = rhs(u, mass, inertia, inertia_inv, cg, el_rho, el_K, el_C, nz, q_rho, q_w, q_axis,
-                 q_sign, q_gap, q_src, g_floor, volts[s1], acc[s1], rate[s1], racc[s1]) - L @ u
-        u = E @ y + h * (Eh @ k3)
-        k4 = rhs(u, mass, inertia, inertia_inv, cg, el_rho, el_K, el_C, nz, q_rho, q_w, q_axis,
-                 q_sign, q_gap, q_src, g_floor, volts[s2], acc[s2], rate[s2], racc[s2]) - L @ u
-        y = E @ y + h / 6.0 * (E @ k1 + 2.0 * (Eh @ (k2 + k3)) + k4)
+        y = lawson_step(y, h, E, Eh, L, dev, noise[i], volts[s0], volts[s1], volts[s2],
+                        acc[s0], acc[s1], acc[s2], rate[s0], rate[s1], rate[s2], racc[s0],
+                        racc[s1], racc[s2])
         out[i] = y
-        if q_gap.shape[0] > 0 and contact > 0.0:
-            if min_gap_fraction(rotation_matrix(y[0:3]), y[3:6], q_rho, q_axis, q_sign,
-                                q_gap) < contact:
-                return i
+        if in_contact(y, dev, contact):
+            return i
     return -1
 
 
@@ -95,7 +112,8 @@ class LawsonRK4:
     def propagators(self, h: float) -> tuple[np.ndarray, np.ndarray]:
         """(expm(L h), expm(L h / 2)), cached per step size."""
         if h not in self._props:
-            self._props[h] = (expm(self.L * h), expm(self.L * h / 2))
+            self._props[h] = (np.ascontiguousarray(expm(self.L * h)),
+                              np.ascontiguousarray(expm(self.L * h / 2)))
         return self._props[h]
 
     def steps(self, y, h, volts, acc, rate, racc, noise=None, stop_on_contact=True):
@@ -106,12 +124,8 @@ class LawsonRK4:
         if noise is None:
             noise = np.zeros((n,) + self.dyn.zero_noise.shape)
         contact = self.dyn.model.device.contact_gap_fraction if stop_on_contact else 0.0
-        m = self.dyn.model
-        e = m.electrodes
-        hit = lawson_steps(np.asarray(y, float), h, E, Eh, self.L, m.mass, m.inertia,
-                           self.dyn.inertia_inv, m.cg, m.el_rho, m.el_K, m.el_C, noise, e.rho,
-                           e.weight, e.axis, e.sign, e.gap, e.source, self.dyn.floor, contact,
-                           volts, acc, rate, racc, out)
+        hit = lawson_steps(np.asarray(y, float), h, E, Eh, self.L, self.dyn.kernel_args, noise,
+                           contact, volts, acc, rate, racc, out)
         return out, hit
 
     def run(self, inputs: Inputs, t_end: float, y0=None, t0: float = 0.0,

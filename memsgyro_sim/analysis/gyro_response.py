@@ -1,0 +1,161 @@
+"""The gyro's linearised frequency response at its operating point: drive, Coriolis, sense.
+
+Everything the drive loop, the demodulator and the noise budget need follows from the full
+6-DOF equations linearised about the static equilibrium with the DC biases applied
+(`equilibrium.jacobian`), so that film springs, electrostatic softening and every
+cross-coupling of the model are in it:
+
+- b_v = d(dy/dt)/dV of the drive source: the first harmonic of the parallel-plate force
+  under V_dc + V_ac sin(phi) is V_ac sin(phi) times it (F ~ V^2, physics.md section 1).
+- H(w) = (j w I - J)^-1, the state response to a phasor input (signals are Re(P e^{j phi})).
+- The drive locks where the drive coordinate responds as X cos(phi) to the drive force
+  V_ac sin(phi) (phase of H b_v at -90 deg, the resonance of a second-order mode);
+  tau = d(arg)/dw there is the envelope time constant 2Q/w_d of the drive mode.
+- The Coriolis input per rad/s about the rate axis is the bilinear part of dy/dt in the
+  frame rate and the drive motion (-2 W x r_dot, and the rotational terms), taken by central
+  differences; the sense phasor per rad/s and per metre of drive amplitude is S = e_s H c.
+  For an ideal 2-DOF gyro |S| = 2 w_d / sqrt((w_s^2 - w_d^2)^2 + (w_s w_d / Q_s)^2)
+  (physics.md section 5), which the tests check.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import brentq
+
+from memsgyro_sim.analysis.equilibrium import jacobian, state_scales, static_equilibrium
+from memsgyro_sim.analysis.modes import modes
+from memsgyro_sim.model.device import Device, DeviceError
+from memsgyro_sim.model.dynamics import Dynamics
+from memsgyro_sim.model.gyro_config import DOF_NAMES, GyroConfig
+
+AXES = {'x': 0, 'y': 1, 'z': 2}
+
+
+@dataclass
+class GyroResponse:
+    """Linearised operating point of a gyro (SI units; phasors per the module docstring)."""
+
+    y_eq: np.ndarray          # (12,) static equilibrium with the DC biases
+    volts: np.ndarray         # (n_sources,) DC voltages of the operating point
+    J: np.ndarray             # (12, 12) Jacobian at y_eq
+    b_drive: np.ndarray       # (12,) d(dy/dt)/dV of the drive source
+    drive_index: int          # state index of the drive coordinate
+    sense_index: int          # state index of the sense coordinate
+    rate_axis: int            # frame axis of the rate input
+    drive_frequency: float    # Hz, where the drive locks
+    drive_gain: float         # m of drive amplitude per V of V_ac at the lock frequency
+    drive_tau: float          # s, envelope time constant 2 Q_d / w_d at lock
+    sense_phasor: complex     # m of sense motion per (rad/s) per m of drive amplitude
+    quadrature_phasor: complex  # m of sense motion per m of drive amplitude (no rate)
+    drive_mode_frequency: float  # Hz, damped frequency of the mode dominated by the drive DOF
+    sense_mode_frequency: float  # Hz, the same for the sense DOF
+    drive_q: float
+    sense_q: float
+
+    @property
+    def omega(self) -> float:
+        return 2 * np.pi * self.drive_frequency
+
+    def transfer(self, w: float) -> np.ndarray:
+        """H(w) = (j w I - J)^-1."""
+        return np.linalg.inv(1j * w * np.eye(12) - self.J)
+
+    def scale_factor(self, amplitude: float) -> float:
+        """Sense amplitude [m] per rad/s at drive amplitude `amplitude` [m]."""
+        return abs(self.sense_phasor) * amplitude
+
+    @property
+    def demod_phasor(self) -> complex:
+        """Unit phasor of the in-phase (rate) reference: the phase of the Coriolis response."""
+        return self.sense_phasor / abs(self.sense_phasor)
+
+    @property
+    def quadrature_rate(self) -> float:
+        """Rate-equivalent quadrature [rad/s]: the quadrature channel over the scale factor."""
+        r = self.demod_phasor * 1j
+        return float((self.quadrature_phasor * np.conj(r)).real / abs(self.sense_phasor))
+
+
+def gyro_config(device: Device) -> GyroConfig:
+    if device.gyro is None:
+        raise DeviceError(f'device {device.name!r} has no gyro section: it cannot be run as a '
+                          f'gyroscope (see docs/device-format.md, key gyro)')
+    return device.gyro
+
+
+def operating_volts(dyn: Dynamics, cfg: GyroConfig, drive_bias=None, sense_bias=None):
+    """DC voltage per source: the drive bias on the drive source, the tuning bias on its."""
+    m = dyn.model
+    v = np.zeros(len(m.source_names))
+    v[m.source_index(cfg.drive.source)] = cfg.drive.dc_bias if drive_bias is None else drive_bias
+    if cfg.sense.bias_source is not None:
+        v[m.source_index(cfg.sense.bias_source)] = (cfg.sense.dc_bias if sense_bias is None
+                                                    else sense_bias)
+    return v
+
+
+def _mode_near(dyn, volts, dof):
+    found = [mo for mo in modes(dyn, volts)[0] if mo.dominant_dof == dof and mo.frequency_hz > 0]
+    if not found:
+        raise DeviceError(f'no oscillating mode is dominated by {dof!r}')
+    return found[0]
+
+
+def gyro_response(dyn: Dynamics, drive_bias=None, sense_bias=None) -> GyroResponse:
+    """Linearise the device's gyro about its operating point (DC biases, no rate)."""
+    cfg = gyro_config(dyn.model.device)
+    volts = operating_volts(dyn, cfg, drive_bias, sense_bias)
+    x_eq, _ = static_equilibrium(dyn, volts)
+    y_eq = np.r_[x_eq, np.zeros(6)]
+    J = jacobian(dyn, y_eq, volts)
+    k_src = dyn.model.source_index(cfg.drive.source)
+    dv = 1e-3 * max(abs(volts[k_src]), 1.0)
+    e = np.zeros_like(volts)
+    e[k_src] = dv
+    b = (dyn(y_eq, volts + e) - dyn(y_eq, volts - e)) / (2 * dv)
+    i_d = DOF_NAMES.index(cfg.drive.dof)
+    i_s = DOF_NAMES.index(cfg.sense.dof)
+    md = _mode_near(dyn, volts, cfg.drive.dof)
+    ms = _mode_near(dyn, volts, cfg.sense.dof)
+
+    def drive_phasor(w):
+        # z phasor under the force V_ac sin(phi) <-> phasor -j per volt.
+        return (np.linalg.solve(1j * w * np.eye(12) - J, -1j * b))[i_d]
+
+    def phase_error(w):
+        return np.angle(drive_phasor(w))
+
+    w0 = 2 * np.pi * md.frequency_hz
+    lo, hi = w0 * (1 - 0.2 / max(md.q, 1)), w0 * (1 + 0.2 / max(md.q, 1))
+    while phase_error(lo) < 0 or phase_error(hi) > 0:
+        lo, hi = lo - (hi - lo), hi + (hi - lo)
+        if lo <= 0:
+            raise DeviceError(f'the drive coordinate {cfg.drive.dof!r} shows no resonance '
+                              'that a phase-locked drive could lock to')
+    w_lock = brentq(phase_error, lo, hi, xtol=1e-12 * w0)
+    dw = 1e-6 * w_lock
+    tau = -(phase_error(w_lock + dw) - phase_error(w_lock - dw)) / (2 * dw)
+    state = np.linalg.solve(1j * w_lock * np.eye(12) - J, -1j * b)
+    state = state / state[i_d]           # drive motion per metre of amplitude (z = cos phi)
+    quad = state[i_s]
+
+    # Coriolis forcing: bilinear in frame rate and drive motion, by central differences.
+    ax = AXES[cfg.rate_axis]
+    scale = state_scales(dyn)[i_d] * 1e-2
+    dw_rate = 1e-3
+    wv = np.zeros(3)
+    wv[ax] = dw_rate
+
+    def d_rate(y):
+        return (dyn(y, volts, w_frame=wv) - dyn(y, volts, w_frame=-wv)) / (2 * dw_rate)
+
+    c = np.zeros(12, complex)
+    for part, unit_ in ((state.real, 1.0), (state.imag, 1j)):
+        c += unit_ * (d_rate(y_eq + scale * part) - d_rate(y_eq - scale * part)) / (2 * scale)
+    sense = np.linalg.solve(1j * w_lock * np.eye(12) - J, c)[i_s]
+    return GyroResponse(y_eq, volts, J, b, i_d, i_s, ax, w_lock / (2 * np.pi),
+                        float(abs(drive_phasor(w_lock))), float(tau), complex(sense),
+                        complex(quad), md.frequency_hz, ms.frequency_hz, md.q, ms.q)

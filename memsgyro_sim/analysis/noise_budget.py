@@ -1,0 +1,138 @@
+"""The gyro's noise budget from the linearised model: scale factor, rate noise, ARW, MDR.
+
+Conventions (docs/noise.md): densities are one-sided amplitude spectral densities. Each
+source's displacement PSD S_s at the sense coordinate, at the drive frequency, becomes a
+rate density through the single-phase synchronous demodulator I = 2 LPF(y r_I): the
+baseband PSD of I is 2 S_s (noise from f_d + f and f_d - f adds; the quadrature half is
+rejected, Leland 2005, IEEE Sensors J. 5(3):493), so n_rate = sqrt(2 S_s) / SF. The ARW is
+N = n_rate / sqrt(2) (IEEE Std 952-1997 uses two-sided densities; Allan deviation at
+tau = 1 s) and MDR = n_rate sqrt(BW) (physics.md section 5).
+
+Sources:
+- thermomechanical, per damper i: one-sided force PSD 4 k_B T C_i (the fluctuation-
+  dissipation theorem with the damping matrix C_i the dynamics use), S_s = e_s H B_i
+  (4 k_B T C_i) (e_s H B_i)^H, B_i the map from the element's load to dy/dt;
+- readout: the sense pick-off's white displacement noise n_p, S_s = n_p^2;
+- drive voltage: white noise n_v on the drive source, S_s = |e_s H b_v|^2 n_v^2.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Optional, Union
+
+import numpy as np
+from scipy.constants import Boltzmann
+
+from memsgyro_sim.analysis.gyro_response import GyroResponse, gyro_config, gyro_response
+from memsgyro_sim.model.assembly import DeviceModel
+from memsgyro_sim.model.device import Device, load_device
+from memsgyro_sim.model.dynamics import Dynamics
+
+RAD_S_TO_DEG_H = 180.0 / np.pi * 3600.0
+
+
+def arw_deg_rth(density_one_sided: float) -> float:
+    """ARW [deg/sqrt(h)] from a one-sided rate density [rad/s/sqrt(Hz)]: N = n / sqrt(2)."""
+    return density_one_sided / np.sqrt(2.0) * 180.0 / np.pi * 60.0
+
+
+@dataclass
+class NoiseBudget:
+    """Scale factor and rate-noise figures of a gyro (SI; densities one-sided)."""
+
+    scale_factor: float                       # m of sense amplitude per rad/s
+    scale_factor_v: float                     # V of pick-off output per rad/s
+    rate_noise_density_rad_s_rthz: float
+    bandwidth_hz: float
+    contributions: dict[str, float] = field(default_factory=dict)  # source -> density
+    drive_frequency_hz: float = 0.0
+    sense_frequency_hz: float = 0.0
+    drive_amplitude_m: float = 0.0
+    quadrature_rad_s: float = 0.0
+
+    @property
+    def arw_deg_rth(self) -> float:
+        return arw_deg_rth(self.rate_noise_density_rad_s_rthz)
+
+    @property
+    def mdr_rad_s(self) -> float:
+        return self.rate_noise_density_rad_s_rthz * np.sqrt(self.bandwidth_hz)
+
+    def to_dict(self) -> dict:
+        total = self.rate_noise_density_rad_s_rthz ** 2
+        return {
+            'scale_factor': self.scale_factor,
+            'scale_factor_unit': 'm/(rad/s)',
+            'scale_factor_v_per_rad_s': self.scale_factor_v,
+            'rate_noise_density_rad_s_rthz': self.rate_noise_density_rad_s_rthz,
+            'arw_deg_rth': self.arw_deg_rth,
+            'mdr_rad_s': self.mdr_rad_s,
+            'mdr_deg_h': self.mdr_rad_s * RAD_S_TO_DEG_H,
+            'bandwidth_hz': self.bandwidth_hz,
+            'drive_frequency_hz': self.drive_frequency_hz,
+            'sense_frequency_hz': self.sense_frequency_hz,
+            'drive_amplitude_m': self.drive_amplitude_m,
+            'quadrature_rad_s': self.quadrature_rad_s,
+            'contributions': [
+                {'source': name, 'rate_noise_density_rad_s_rthz': n,
+                 'arw_deg_rth': arw_deg_rth(n), 'mdr_rad_s': n * np.sqrt(self.bandwidth_hz),
+                 'share': (n * n / total) if total > 0 else 0.0}
+                for name, n in self.contributions.items()],
+        }
+
+
+def element_input_maps(dyn: Dynamics, y: np.ndarray, volts: np.ndarray) -> np.ndarray:
+    """B (n_el, 12, 6): d(dy/dt)/d(load of element i), exact (dy/dt is linear in loads)."""
+    n_el = len(dyn.model.el_rho)
+    base = dyn(y, volts)
+    out = np.zeros((n_el, 12, 6))
+    for i in range(n_el):
+        for k in range(6):
+            noise = np.zeros((n_el, 6))
+            noise[i, k] = 1.0
+            out[i, :, k] = dyn(y, volts, noise=noise) - base
+    return out
+
+
+def budget_from_response(dyn: Dynamics, resp: GyroResponse, bandwidth_hz: float,
+                         thermomechanical: bool = True, readout: bool = True,
+                         drive_voltage: bool = False) -> NoiseBudget:
+    """The budget at an already linearised operating point (`gyro_response`)."""
+    cfg = gyro_config(dyn.model.device)
+    model: DeviceModel = dyn.model
+    amplitude = cfg.drive.amplitude_setpoint
+    sf = resp.scale_factor(amplitude)
+    h_s = resp.transfer(resp.omega)[resp.sense_index]
+    kT = Boltzmann * model.device.environment.temperature
+    psd = {}
+    if thermomechanical:
+        B = element_input_maps(dyn, resp.y_eq, resp.volts)
+        for name, Bi, Ci in zip(model.element_names, B, model.el_C):
+            if np.any(Ci):
+                g = h_s @ Bi
+                psd[f'thermomechanical/{name}'] = float((g @ (4 * kT * Ci) @ g.conj()).real)
+    if readout:
+        psd['readout'] = cfg.sense.pickoff.displacement_noise ** 2
+    if drive_voltage:
+        psd['drive_voltage'] = float(abs(h_s @ resp.b_drive) ** 2
+                                     * cfg.noise.drive_voltage_density ** 2)
+    density = {k: float(np.sqrt(2 * max(v, 0.0)) / sf) for k, v in psd.items()}
+    total = float(np.sqrt(sum(d * d for d in density.values())))
+    return NoiseBudget(sf, sf * cfg.sense.pickoff.gain, total, bandwidth_hz, density,
+                       resp.drive_frequency, resp.sense_mode_frequency, amplitude,
+                       resp.quadrature_rate)
+
+
+def noise_budget(device: Union[str, Device], bandwidth_hz: Optional[float] = None,
+                 sense_bias: Optional[float] = None) -> NoiseBudget:
+    """The budget of a device file with its noise switches (`gyro.noise`)."""
+    dev = load_device(device) if isinstance(device, str) else device
+    cfg = gyro_config(dev)
+    bw = cfg.sense.bandwidth if bandwidth_hz is None else float(bandwidth_hz)
+    if not bw > 0:
+        raise ValueError(f'bandwidth must be > 0 Hz, got {bw}')
+    dyn = Dynamics(DeviceModel.from_device(dev))
+    resp = gyro_response(dyn, sense_bias=sense_bias)
+    n = cfg.noise
+    return budget_from_response(dyn, resp, bw, n.thermomechanical, n.readout, n.drive_voltage)

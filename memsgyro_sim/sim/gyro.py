@@ -1,0 +1,293 @@
+"""GyroSimulator: a device file run as a vibratory gyroscope, one output sample at a time.
+
+The proof mass moves under the full 6-DOF equations (one Lawson-RK4 step per integrator
+step); the drive loop, pick-offs and demodulators run in the same compiled loop
+(`gyro_loop`). Gains, the demodulation phase and the scale factor come from the linearised
+operating point (`analysis.gyro_response`), the output-noise variance from the noise budget
+(`analysis.noise_budget`). Noise: thermomechanical force noise on every damper, drawn per
+step with covariance 2 k_B T C_i / h (the one-sided PSD 4 k_B T C_i held over a step of h,
+fluctuation-dissipation); pick-off noise with variance n_p^2 f_s / 2 per step (white up to
+the step rate's Nyquist frequency); optional drive-voltage noise likewise. One numpy
+Generator seeded once draws them in a fixed order, so a seed reproduces a run bit for bit.
+
+Commands are held until changed. The applied frame rate follows the commanded one through a
+critically damped second-order filter (time constant `gyro.frame_time_constant`), so the
+angular acceleration G_F = dW_F/dt is continuous and bounded.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+from typing import Optional, Union
+
+import numpy as np
+from scipy.constants import Boltzmann
+from scipy.linalg import expm
+
+from memsgyro_sim.analysis.gyro_response import gyro_config, gyro_response
+from memsgyro_sim.analysis.noise_budget import budget_from_response
+from memsgyro_sim.model.assembly import DeviceModel
+from memsgyro_sim.model.device import Device, load_device
+from memsgyro_sim.model.dynamics import Dynamics
+from memsgyro_sim.model.gyro_config import DOF_NAMES
+from memsgyro_sim.sim import gyro_loop as gl
+from memsgyro_sim.sim.filters import butter_sos, butterworth_enbw
+
+DRIVE_MODES = {'closed_loop': gl.MODE_CLOSED, 'open_loop': gl.MODE_OPEN,
+               'direct': gl.MODE_DIRECT}
+# The PLL starts once the drive amplitude passes this fraction of the set-point, and may
+# pull the frequency at most this many drive-mode half-power bandwidths off its start.
+PLL_GATE = 0.05
+PLL_RANGE_BANDWIDTHS = 20.0
+# Order of the drive detector's Butterworth low-pass: (2 f_d / f_c)^4 ~ 1e5 suppresses the
+# 2 f_d product term, at ~15 deg of phase lag at the PLL crossover.
+DETECTOR_ORDER = 4
+
+
+@dataclass
+class GyroSamples:
+    """Output samples, one row each (SI units); see docs/ros-interface.md for the topics."""
+
+    t: np.ndarray                 # (n,) s
+    rate: np.ndarray              # (n,) rad/s, in-phase channel / scale factor
+    quadrature: np.ndarray        # (n,) rad/s equivalent
+    truth: np.ndarray             # (n, 3) rad/s, applied frame rate
+    drive_amplitude: np.ndarray   # (n,) m
+    drive_frequency: np.ndarray   # (n,) Hz
+    agc_voltage: np.ndarray       # (n,) V, AC amplitude on the drive electrodes
+    locked: np.ndarray            # (n,) bool
+    position: np.ndarray          # (n, 6) rad, rad, rad, m, m, m
+    velocity: np.ndarray          # (n, 6) rad/s, m/s
+    effort: np.ndarray            # (n, 6) torques [N m, body axes] then forces [N, frame axes]
+    pulled_in: np.ndarray         # (n,) bool
+    min_gap_fraction: np.ndarray  # (n,) smallest electrode gap over nominal
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    @classmethod
+    def empty(cls, n: int) -> 'GyroSamples':
+        shapes = {'truth': (n, 3), 'position': (n, 6), 'velocity': (n, 6), 'effort': (n, 6)}
+        out = {}
+        for f in fields(cls):
+            dtype = bool if f.name in ('locked', 'pulled_in') else float
+            out[f.name] = np.zeros(shapes.get(f.name, (n,)), dtype)
+        return cls(**out)
+
+    @classmethod
+    def concatenate(cls, parts: list['GyroSamples']) -> 'GyroSamples':
+        return cls(**{f.name: np.concatenate([getattr(p, f.name) for p in parts])
+                      for f in fields(cls)})
+
+
+def _finite(name: str, value, shape=None) -> np.ndarray:
+    v = np.asarray(value, float)
+    if shape is not None and v.shape != shape:
+        raise ValueError(f'{name} must have shape {shape}, got {v.shape}')
+    if not np.all(np.isfinite(v)):
+        raise ValueError(f'{name} must be finite, got {value!r}')
+    return v
+
+
+class GyroSimulator:
+    """A device with a `gyro:` section, integrated with its drive loop and demodulators."""
+
+    def __init__(self, device: Union[str, Device], seed: int = 0,
+                 drive_mode: Optional[str] = None, output_rate: Optional[float] = None,
+                 bandwidth: Optional[float] = None, noise: bool = True):
+        self.device = load_device(device) if isinstance(device, str) else device
+        cfg = self.config = gyro_config(self.device)
+        if not (isinstance(seed, (int, np.integer)) and seed >= 0):
+            raise ValueError(f'seed must be an integer >= 0, got {seed!r}')
+        self.drive_mode = cfg.drive.mode if drive_mode is None else drive_mode
+        if self.drive_mode not in DRIVE_MODES:
+            raise ValueError(f'drive_mode must be one of {sorted(DRIVE_MODES)}, got '
+                             f'{self.drive_mode!r}')
+        self.output_rate = float(cfg.sense.output_rate if output_rate is None else output_rate)
+        self.bandwidth = float(cfg.sense.bandwidth if bandwidth is None else bandwidth)
+        if not 0 < self.output_rate <= 1e5:
+            raise ValueError(f'output_rate must be in (0, 1e5] Hz, got {self.output_rate}')
+        if not 0 < self.bandwidth < self.output_rate / 2:
+            raise ValueError(f'bandwidth must be in (0, output_rate/2 = '
+                             f'{self.output_rate / 2:g}) Hz, got {self.bandwidth}')
+        self.seed = int(seed)
+        self.model = DeviceModel.from_device(self.device)
+        self.dyn = Dynamics(self.model)
+        self.response = resp = gyro_response(self.dyn)
+        self.dof_names = DOF_NAMES
+        self.rate_axis = resp.rate_axis
+        self.full_scale = cfg.full_scale
+        self.max_frame_rate = 10.0 * cfg.full_scale
+
+        f_start = cfg.drive.frequency or resp.drive_frequency
+        self.n_sub = int(np.ceil(cfg.steps_per_drive_period * max(f_start, resp.drive_frequency)
+                                 / self.output_rate))
+        self.h = h = 1.0 / (self.output_rate * self.n_sub)
+        self.output_period = 1.0 / self.output_rate
+        L = self.model.linear_system()
+        self._E, self._Eh, self._L = (np.ascontiguousarray(a) for a in (expm(L * h),
+                                                                          expm(L * h / 2), L))
+        wf = 1.0 / cfg.frame_time_constant
+        A = np.array([[0.0, 1.0], [-wf * wf, -2.0 * wf]])
+        self._phi_half, self._phi_full = (np.ascontiguousarray(expm(A * t)) for t in (h / 2, h))
+        self._sos_d = butter_sos(DETECTOR_ORDER, cfg.drive.detector_bandwidth, 1.0 / h)
+        self._sos_s = butter_sos(cfg.sense.filter_order, self.bandwidth, 1.0 / h)
+
+        self.scale_factor = resp.scale_factor(cfg.drive.amplitude_setpoint)
+        wd = resp.omega
+        tau = resp.drive_tau
+        w_p, w_a = 2 * np.pi * cfg.drive.pll_bandwidth, 2 * np.pi * cfg.drive.agc_bandwidth
+        g_norm = resp.drive_gain / cfg.drive.amplitude_setpoint   # per V, normalised amplitude
+        p = np.zeros(gl.N_PARAMS)
+        p[gl.P_H], p[gl.P_NSUB] = h, self.n_sub
+        p[gl.P_MODE] = DRIVE_MODES[self.drive_mode]
+        p[gl.P_SRC] = self.model.source_index(cfg.drive.source)
+        p[gl.P_XSET] = cfg.drive.amplitude_setpoint
+        p[gl.P_KP_PLL], p[gl.P_KI_PLL] = w_p, w_p / tau
+        p[gl.P_KP_AGC], p[gl.P_KI_AGC] = w_a * tau / g_norm, w_a / g_norm
+        p[gl.P_WC] = 2 * np.pi * f_start
+        R = resp.demod_phasor
+        p[gl.P_RR], p[gl.P_RI] = R.real, R.imag
+        p[gl.P_SF] = self.scale_factor
+        p[gl.P_ID], p[gl.P_IS] = resp.drive_index, resp.sense_index
+        p[gl.P_CONTACT] = self.device.contact_gap_fraction
+        p[gl.P_LOCK_PH] = cfg.drive.lock_phase_tolerance
+        p[gl.P_LOCK_AMP] = cfg.drive.lock_amplitude_tolerance
+        p[gl.P_LOCK_HOLD] = cfg.drive.lock_hold_time
+        p[gl.P_DT_OUT] = self.output_period
+        p[gl.P_GATE] = PLL_GATE
+        p[gl.P_WDEV] = PLL_RANGE_BANDWIDTHS * wd / max(resp.drive_q, 1.0)
+        p[gl.P_DEQ], p[gl.P_SEQ] = resp.y_eq[resp.drive_index], resp.y_eq[resp.sense_index]
+        self._p = p
+
+        # Noise generators: per-element factors of the damping, scaled for a held step.
+        self._noise_on = {'thermomechanical': noise and cfg.noise.thermomechanical,
+                          'readout': noise and cfg.noise.readout,
+                          'drive_voltage': noise and cfg.noise.drive_voltage}
+        kT = Boltzmann * self.device.environment.temperature
+        self._force_factor = np.zeros_like(self.model.el_C)
+        for i, C in enumerate(self.model.el_C):
+            lam, vec = np.linalg.eigh(0.5 * (C + C.T))
+            self._force_factor[i] = vec * np.sqrt(np.clip(lam, 0, None) * 2 * kT / h)
+        nyq = np.sqrt(0.5 / h)
+        self._readout_std = np.array([cfg.drive.pickoff.displacement_noise,
+                                      cfg.sense.pickoff.displacement_noise]) * nyq
+        self._volt_std = cfg.noise.drive_voltage_density * nyq
+        self._rng = np.random.default_rng(self.seed)
+        self.budget = budget_from_response(self.dyn, resp, self.bandwidth,
+                                           **self._noise_on)
+        self.rate_variance = (self.budget.rate_noise_density_rad_s_rthz ** 2
+                              * butterworth_enbw(cfg.sense.filter_order, self.bandwidth))
+
+        self._waveform = None
+        self._c = np.zeros(gl.N_CMD)
+        self._c[gl.C_VDC] = cfg.drive.dc_bias
+        self._c[gl.C_VDRIVE] = {'closed_loop': cfg.drive.supply_limit,
+                                'open_loop': cfg.drive.ac_amplitude,
+                                'direct': 0.0}[self.drive_mode]
+        self._vbase = resp.volts.copy()
+        self.reset()
+
+    # --- state ---------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Back to rest at the operating point, t = 0, electronics cleared (commands kept)."""
+        self._y = self.response.y_eq.copy()
+        self._s = np.zeros(gl.N_STATE)
+        self._s[gl.S_W] = self._p[gl.P_WC]
+        self._fr = np.zeros((3, 2))
+        self._fr[:, 0] = self._c[gl.C_RATE:gl.C_RATE + 3]
+        self._zd = np.zeros((2, self._sos_d.shape[0], 2))
+        self._zs = np.zeros((2, self._sos_s.shape[0], 2))
+
+    @property
+    def t(self) -> float:
+        return float(self._s[gl.S_T])
+
+    @property
+    def pulled_in(self) -> bool:
+        return bool(self._s[gl.S_PULLED])
+
+    @property
+    def state(self) -> np.ndarray:
+        """The 12 states (positions, then rates)."""
+        return self._y.copy()
+
+    @property
+    def noise_sources(self) -> dict[str, bool]:
+        return dict(self._noise_on)
+
+    # --- commands ------------------------------------------------------------------------
+    def set_frame_rate(self, w) -> None:
+        """Commanded frame angular rate W_F [rad/s], frame axes."""
+        w = _finite('frame rate', w, (3,))
+        if np.max(np.abs(w)) > self.max_frame_rate:
+            raise ValueError(f'frame rate {w.tolist()} rad/s is beyond the device range: '
+                             f'|W| <= {self.max_frame_rate:g} rad/s per axis (10 x full scale)')
+        self._c[gl.C_RATE:gl.C_RATE + 3] = w
+
+    def set_specific_force(self, f) -> None:
+        """a_F - g [m/s^2], frame axes: what an accelerometer on the frame reads."""
+        self._c[gl.C_FORCE:gl.C_FORCE + 3] = _finite('specific force', f, (3,))
+
+    def set_drive_voltage(self, v: float) -> None:
+        """closed_loop: AGC supply limit; open_loop: AC amplitude; direct: electrode volts."""
+        v = float(_finite('drive voltage', v))
+        if self.drive_mode != 'direct' and v < 0:
+            raise ValueError(f'drive voltage in {self.drive_mode} is an amplitude, must be '
+                             f'>= 0 V, got {v}')
+        self._c[gl.C_VDRIVE] = v
+        self._waveform = None
+
+    def set_drive_waveform(self, waveform) -> None:
+        """direct mode: a waveform of time (sim.waveforms) as the electrode voltage."""
+        if self.drive_mode != 'direct':
+            raise ValueError('a drive waveform needs drive_mode direct')
+        self._waveform = waveform
+
+    def set_drive_bias(self, v: float) -> None:
+        """DC bias on the drive electrodes [V]."""
+        self._c[gl.C_VDC] = float(_finite('drive bias', v))
+
+    @property
+    def commands(self) -> dict:
+        c = self._c
+        return {'frame_rate': c[0:3].copy(), 'specific_force': c[3:6].copy(),
+                'drive_bias': float(c[gl.C_VDC]), 'drive_voltage': float(c[gl.C_VDRIVE])}
+
+    # --- integration ---------------------------------------------------------------------
+    def _noise(self, n_steps: int):
+        n_el = len(self.model.el_rho)
+        forces = np.zeros((n_steps, n_el, 6))
+        if self._noise_on['thermomechanical'] and n_el:
+            z = self._rng.standard_normal((n_steps, n_el, 6))
+            forces = np.einsum('ijk,nik->nij', self._force_factor, z)
+        readout = (self._rng.standard_normal((n_steps, 2)) * self._readout_std
+                   if self._noise_on['readout'] else np.zeros((n_steps, 2)))
+        volts = (self._rng.standard_normal(n_steps) * self._volt_std
+                 if self._noise_on['drive_voltage'] else np.zeros(n_steps))
+        return forces, readout, volts
+
+    def advance(self, n: int = 1) -> GyroSamples:
+        """Integrate n output periods; returns their samples."""
+        if not (isinstance(n, (int, np.integer)) and n >= 0):
+            raise ValueError(f'n must be an integer >= 0, got {n!r}')
+        out = GyroSamples.empty(n)
+        n_steps = n * self.n_sub
+        if self._waveform is not None:
+            tt = self.t + 0.5 * self.h * np.arange(2 * n_steps + 1)
+            vtab = np.array([self._waveform(t) for t in tt])
+        else:
+            vtab = np.zeros(0)
+        forces, readout, volts = self._noise(n_steps)
+        gl.gyro_loop(self._y, self._s, self._fr, self._zd, self._zs, self._p, self._c,
+                     self._vbase, vtab, self.dyn.kernel_args, self._E, self._Eh, self._L,
+                     self._phi_half, self._phi_full, self._sos_d, self._sos_s,
+                     forces, readout, volts, out.t, out.rate, out.quadrature, out.truth,
+                     out.drive_amplitude, out.drive_frequency, out.agc_voltage, out.locked,
+                     out.position, out.velocity, out.effort, out.pulled_in,
+                     out.min_gap_fraction)
+        return out
+
+    def run(self, duration: float) -> GyroSamples:
+        """advance() over `duration` seconds (rounded to whole output periods)."""
+        return self.advance(int(round(duration * self.output_rate)))
