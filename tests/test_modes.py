@@ -1,0 +1,102 @@
+"""midos_gyro modes against closed-form beam stiffnesses and the rigid body, and Table 2.
+
+The reference (closed_forms.py) is computed from the YAML numbers alone: guided-tip
+12EI/L^3 for z and y, EA/L axial, GJ/L torsion with Roark's J, the rocking stiffness of a
+beam whose tip moves with the body's rotation, and the plate's mass and inertia. For this
+device's two mirror-image beams the guided form is exact for z and y (the rotation
+coupling cancels between the beams; see closed_forms.py). For the rocking modes theta2 and
+theta3 it is not: there the tip translates by a phi as it rotates by phi, and the bare
+4EI/L (rotation only) or 12EI a^2/L^3 (translation only) would be low by factors 2.1 and
+8.2; the closed form used couples both.
+
+Tolerances. The issue asks for 0.5 % on the bundled device. The known differences between
+the bundled model and the closed forms are the squeeze film's springs (k_film / k_z =
+1.5e-4 at 10 mTorr, +8e-5 in f_z; +1e-5 in theta1 and theta2), the damped-frequency shift
+sqrt(1 - zeta^2) (3e-7 in f_z) and the finite-difference linearisation (2e-9): all far
+inside 0.5 %, which only a modelling error (a wrong section moment, J or inertia term)
+would reach. The same device without its film has no known difference at all, so there the
+tolerance is 1e-6 (measured: 2e-9): tight enough that e.g. a dropped (1 - b^4/12a^4) term
+of Roark's J (-0.4 % in f_theta1) fails, which 0.5 % would let through.
+
+Table 2 (seed paper, measured z 1.992 kHz, y 3.224 kHz): within 3 %. The beam width and
+length in the YAML were fitted to these two numbers with the same rigid-mass closed form,
+so this checks the fit, not an independent prediction. Both the model and the closed forms
+leave out the beams' own mass (9 % of the proof mass; about 13/35 of it moves with a
+guided tip, which would lower f_z by about 1.7 %).
+"""
+
+import copy
+
+import numpy as np
+import pytest
+import yaml
+
+from closed_forms import natural_frequencies_hz, roark_J
+from memsgyro_sim.analysis.modes import modes
+from memsgyro_sim.model.assembly import DeviceModel
+from memsgyro_sim.model.device import device_from_dict, resolve_device_path
+from memsgyro_sim.model.dynamics import Dynamics
+
+TABLE2_HZ = {'z': 1992.0, 'y': 3224.0}      # seed paper, Table 2, measured
+SPEC_TOL = 0.005                            # issue 2 section 6
+FILM_FREE_TOL = 1e-6
+TABLE2_TOL = 0.03
+
+
+@pytest.fixture(scope='module')
+def data():
+    return yaml.safe_load(resolve_device_path('midos_gyro').read_text())
+
+
+def model_modes(data):
+    found, x_eq = modes(Dynamics(DeviceModel.from_device(device_from_dict(data, 'midos'))))
+    assert np.all(x_eq == pytest.approx(0.0, abs=1e-15))
+    by_dof = {m.dominant_dof: m.frequency_hz for m in found}
+    assert len(by_dof) == len(found) == 6, 'one mode per DOF expected'
+    return by_dof
+
+
+@pytest.fixture(scope='module')
+def bundled_modes(data):
+    return model_modes(data)
+
+
+def test_roark_half_side_form_equals_full_side_form():
+    """The half-side form of closed_forms.py equals Roark's full-side form (2a x 2b)."""
+    a, b = 16.2e-6, 10e-6
+    full = (2 * a) * (2 * b) ** 3 * (1 / 3 - 0.21 * (b / a) * (1 - b ** 4 / (12 * a ** 4)))
+    assert roark_J(a, b) == pytest.approx(full, rel=1e-14)
+
+
+@pytest.mark.parametrize('dof', ['z', 'y', 'theta1', 'theta2', 'theta3', 'x'])
+def test_bundled_modes_vs_closed_form(data, bundled_modes, dof):
+    expected = natural_frequencies_hz(data)[dof]
+    got = bundled_modes[dof]
+    print(f'{dof}: model {got:.4f} Hz, closed form {expected:.4f} Hz, '
+          f'{got / expected - 1:+.2e}')
+    assert got == pytest.approx(expected, rel=SPEC_TOL)
+
+
+def test_film_free_modes_vs_closed_form(data):
+    """Without the squeeze film the model is exactly beams + rigid body: 1e-6."""
+    bare = copy.deepcopy(data)
+    del bare['squeeze_films']
+    got = model_modes(bare)
+    expected = natural_frequencies_hz(data)
+    dev = {d: got[d] / expected[d] - 1 for d in expected}
+    print('film-free relative deviations: ' + ', '.join(f'{d} {v:+.1e}' for d, v in dev.items()))
+    assert max(abs(v) for v in dev.values()) < FILM_FREE_TOL
+
+
+def test_film_spring_raises_z_slightly(data, bundled_modes):
+    """The bundled z mode sits above the closed form (the film adds a spring), by < 1e-3."""
+    shift = bundled_modes['z'] / natural_frequencies_hz(data)['z'] - 1
+    assert 0 < shift < 1e-3
+
+
+@pytest.mark.parametrize('dof', ['z', 'y'])
+def test_table2(bundled_modes, dof):
+    got = bundled_modes[dof]
+    print(f'Table 2 {dof}: model {got:.1f} Hz, measured {TABLE2_HZ[dof]:.1f} Hz, '
+          f'{100 * (got / TABLE2_HZ[dof] - 1):+.2f} %')
+    assert got == pytest.approx(TABLE2_HZ[dof], rel=TABLE2_TOL)
