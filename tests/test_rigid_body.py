@@ -52,7 +52,7 @@ def film_free_gyro():
     return data
 
 
-# --- 1. torque-free body ------------------------------------------------------------------------
+# --- 1. torque-free body ----------------------------------------------------------------------
 
 def body_rate(theta, theta_dot):
     """Body-axes angular velocity for A = Rx(t1) Ry(t2) Rz(t3): from [w]x = A^T dA/dt,
@@ -101,7 +101,7 @@ def test_torque_free_body_conserves_H_and_energy():
     assert dh < 1e-8 and dT < 1e-8
 
 
-# --- 2. uniform frame acceleration --------------------------------------------------------------
+# --- 2. uniform frame acceleration ------------------------------------------------------------
 
 def test_frame_acceleration_shifts_equilibrium_by_m_a_over_k():
     data = film_free_gyro()
@@ -117,7 +117,7 @@ def test_frame_acceleration_shifts_equilibrium_by_m_a_over_k():
     assert np.abs(x[:3]).max() < 1e-12
 
 
-# --- 3. rotating-frame modes through the CLI ----------------------------------------------------
+# --- 3. rotating-frame modes through the CLI --------------------------------------------------
 
 def cli_modes(capsys, path, rate):
     code = main(['modes', '--device', str(path), '--frame-rate', *map(str, rate), '--json'])
