@@ -10,6 +10,7 @@ line to stderr and exits with status 2; a run that ends in pull-in exits with st
     memsgyro simulate [--device D] --duration S [--voltage SOURCE=WAVEFORM ...]
                       [--frame-rate WX WY WZ] [--dt S] --out FILE.npz|FILE.csv [--json]
     memsgyro decay [--device D] [--voltage V] [--json]
+    memsgyro mdr [--device D] [--bandwidth HZ] [--sense-bias V] [--json]
     memsgyro device-format
     memsgyro demo
 
@@ -162,6 +163,36 @@ def cmd_pullin(args) -> int:
                      ('method', result['method'], ''),
                      ('electrode', result['electrode'], '')],
                     title=f'pull-in of {dev.name}, electrode {result["electrode"]}')
+    return 0
+
+
+def cmd_mdr(args) -> int:
+    from memsgyro_sim.analysis.noise_budget import noise_budget
+    from memsgyro_sim.model.device import load_device
+    if not (args.bandwidth > 0 and math.isfinite(args.bandwidth)):
+        raise UsageError(f'--bandwidth must be a finite number > 0 Hz, got {args.bandwidth}')
+    dev = load_device(args.device)
+    result = {'device': dev.name, **noise_budget(dev, args.bandwidth, args.sense_bias).to_dict()}
+    if args.json:
+        print_json(result)
+        return 0
+    print_table(('quantity', 'value', 'unit'),
+                [('scale_factor', result['scale_factor'], 'm/(rad/s)'),
+                 ('scale_factor_v', result['scale_factor_v_per_rad_s'], 'V/(rad/s)'),
+                 ('rate_noise_density', result['rate_noise_density_rad_s_rthz'],
+                  'rad/s/sqrt(Hz), one-sided'),
+                 ('arw', result['arw_deg_rth'], 'deg/sqrt(h)'),
+                 ('bandwidth', result['bandwidth_hz'], 'Hz'),
+                 ('mdr', result['mdr_rad_s'], 'rad/s'),
+                 ('mdr', result['mdr_deg_h'], 'deg/h'),
+                 ('drive_frequency', result['drive_frequency_hz'], 'Hz'),
+                 ('sense_frequency', result['sense_frequency_hz'], 'Hz'),
+                 ('drive_amplitude', result['drive_amplitude_m'], 'm'),
+                 ('quadrature', result['quadrature_rad_s'], 'rad/s')],
+                title=f'noise budget of {dev.name}')
+    print_table(('source', 'rate_noise_density_rad_s_rthz', 'mdr_rad_s', 'share'),
+                [(c['source'], c['rate_noise_density_rad_s_rthz'], c['mdr_rad_s'], c['share'])
+                 for c in result['contributions']], title='contributions')
     return 0
 
 
@@ -328,6 +359,13 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument('--voltage', type=float, default=10.0,
                    help='square-wave high level [V] (default 10: small, linear tilt)')
     s.add_argument('--source', help='voltage source to drive (default: the only one)')
+
+    s = add('mdr', cmd_mdr, 'scale factor, rate noise density, ARW and minimum detectable '
+                            'rate from the linearised model, with each noise source\'s share')
+    s.add_argument('--bandwidth', type=float, default=10.0, help='output bandwidth [Hz] for '
+                   'the MDR (default 10)')
+    s.add_argument('--sense-bias', type=float, metavar='V', help='DC bias on the sense-tuning '
+                   'source [V] (default: the device file\'s gyro.sense.dc_bias)')
 
     add('device-format', cmd_device_format, 'print the device file format (Markdown)',
         device_default=None, json_flag=False)

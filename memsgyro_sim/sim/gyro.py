@@ -42,6 +42,7 @@ PLL_RANGE_BANDWIDTHS = 20.0
 # Order of the drive detector's Butterworth low-pass: (2 f_d / f_c)^4 ~ 1e5 suppresses the
 # 2 f_d product term, at ~15 deg of phase lag at the PLL crossover.
 DETECTOR_ORDER = 4
+LOOP_DAMPING = 1 / np.sqrt(2)
 
 
 @dataclass
@@ -143,8 +144,12 @@ class GyroSimulator:
         p[gl.P_MODE] = DRIVE_MODES[self.drive_mode]
         p[gl.P_SRC] = self.model.source_index(cfg.drive.source)
         p[gl.P_XSET] = cfg.drive.amplitude_setpoint
-        p[gl.P_KP_PLL], p[gl.P_KI_PLL] = w_p, w_p / tau
-        p[gl.P_KP_AGC], p[gl.P_KI_AGC] = w_a * tau / g_norm, w_a / g_norm
+        # Second-order loops with natural frequency w_p (w_a) and damping LOOP_DAMPING
+        # about the first-order envelope dynamics (see gyro_loop's docstring).
+        z2 = 2 * LOOP_DAMPING
+        p[gl.P_KP_PLL], p[gl.P_KI_PLL] = max(z2 * w_p - 1 / tau, 0.0), w_p ** 2
+        p[gl.P_KP_AGC] = max(z2 * w_a * tau - 1, 0.0) / g_norm
+        p[gl.P_KI_AGC] = w_a ** 2 * tau / g_norm
         p[gl.P_WC] = 2 * np.pi * f_start
         R = resp.demod_phasor
         p[gl.P_RR], p[gl.P_RI] = R.real, R.imag

@@ -9,11 +9,15 @@ at the step rate:
 
 - drive demodulator: 2 LPF(z cos phi), 2 LPF(z sin phi) -> amplitude a and phase error
   e = sin(delta) for z = a cos(phi + delta) (lock-in detection);
-- PLL: w = w_c + Kp e + Ki int(e); with Kp = w_p, Ki = w_p / tau the PI zero cancels the
-  drive mode's envelope pole 1/tau, leaving a loop w_p / s (crossover w_p);
-- AGC: V_ac = Kp' err + Ki' int(err), err = (X_set - a) / X_set, the same pole-zero
-  cancellation against the envelope X' = (G V_ac - X) / tau; conditional integration
-  (no windup) and the limits 0 <= V_ac <= supply;
+- PLL: w = w_c + Kp e + Ki int(e). Near lock the phase obeys delta' = -delta / tau -
+  (w - w_d) (tau = 2 Q / w_d, the drive mode's envelope time constant), so the loop's
+  characteristic polynomial is s^2 + (1/tau + Kp) s + Ki: Ki = w_p^2 and
+  Kp = 2 zeta w_p - 1/tau place both poles at natural frequency w_p, damping zeta = 0.71
+  (a pole-zero cancellation of 1/tau would leave that slow pole in the response to
+  disturbances entering the drive);
+- AGC: V_ac = Kp' err + Ki' int(err), err = (X_set - a) / X_set, against the envelope
+  tau X' = G V_ac - X: s^2 + (1 + G Kp') / tau s + G Ki' / tau with the same placement;
+  conditional integration (no windup) and the limits 0 <= V_ac <= supply;
 - sense demodulator: I = 2 LPF(y r_I), Q = 2 LPF(y r_Q) with r_I = Re(R e^{j phi}) and
   r_Q = Re(j R e^{j phi}), R the unit phasor of the Coriolis response, so that I / SF is
   the rate (`gyro_response`).

@@ -1,0 +1,213 @@
+"""The gyro signal chain of midos_gyro against closed forms and the analytic noise budget.
+
+References, independent of the simulator: the sense amplitude of a 2-DOF vibratory gyro
+Y0 = 2 W X0 w_d / sqrt((w_s^2 - w_d^2)^2 + (w_s w_d / Q_s)^2) (physics.md section 5) with
+w_s from the guided-beam stiffness and rigid mass (tests/closed_forms.py); the parallel-
+plate spring -2 eps A V^2 / g^3 of two facing side electrodes (physics.md section 1); the
+quadrature of a tilted beam cross-section k_yz / (2 m w_d); the ENBW of a Butterworth
+low-pass (Motchenbacher & Connelly 1993, 1.0262 f_c for order 4).
+"""
+
+import math
+
+import numpy as np
+import pytest
+import yaml
+
+from closed_forms import stiffness_and_inertia
+from memsgyro_sim.analysis.noise_budget import noise_budget
+from memsgyro_sim.model.device import device_from_dict, device_yaml_text
+from memsgyro_sim.sim.gyro import GyroSimulator
+
+EPS0 = 8.8541878128e-12          # F/m, CODATA 2018
+ENBW_BUTTER4 = 1.0262            # x f_c, Butterworth order 4 (the device's filter_order)
+LOCK_TIME_S = 0.15               # documented in docs/noise.md: PLL + AGC lock from rest
+FULL_SCALE = 10.0                # rad/s, gyro.full_scale of midos_gyro
+
+
+def midos_data():
+    return yaml.safe_load(device_yaml_text('midos_gyro'))
+
+
+def settle_mean(sim, duration, keep):
+    """Advance `duration` s; means over the last `keep` s, and the samples."""
+    s = sim.run(duration)
+    tail = slice(len(s) - int(round(keep * sim.output_rate)), None)
+    return {k: float(np.mean(getattr(s, k)[tail])) for k in
+            ('rate', 'quadrature', 'drive_frequency', 'drive_amplitude')}, s
+
+
+@pytest.fixture(scope='module')
+def rate_steps():
+    """Noise-free closed-loop run: lock from rest, then constant rates about x in turn."""
+    sim = GyroSimulator('midos_gyro', seed=0, noise=False)
+    start = sim.run(LOCK_TIME_S)
+    rates = [0.0, 0.5, 1.0, 3.0, FULL_SCALE, -1.0, -FULL_SCALE]
+    out = []
+    for w in rates:
+        sim.set_frame_rate([w, 0.0, 0.0])
+        mean, s = settle_mean(sim, 0.06, 0.02)
+        out.append((w, mean, s))
+    return sim, start, out
+
+
+def test_scale_factor_matches_the_closed_form_sense_amplitude(rate_steps):
+    sim, _, steps = rate_steps
+    k, inert = stiffness_and_inertia(midos_data())
+    w_s = math.sqrt(k['y'] / inert['y'])
+    for w, mean, _ in steps:
+        if w == 0.0:
+            continue
+        w_d = 2 * math.pi * mean['drive_frequency']
+        x0 = mean['drive_amplitude']
+        y0 = 2 * w * x0 * w_d / abs(w_s ** 2 - w_d ** 2)  # Q_s ~ 7e6: its term is 1e-14
+        measured = mean['rate'] * sim.scale_factor           # demodulated sense amplitude [m]
+        # 1 % (issue 3); the model differs from the 2-DOF closed form only by couplings that
+        # vanish by symmetry in midos_gyro, so it should agree far better.
+        assert measured == pytest.approx(y0, rel=0.01), (w, measured, y0)
+
+
+def test_rate_output_is_linear_over_full_scale(rate_steps):
+    _, _, steps = rate_steps
+    gains = [mean['rate'] / w for w, mean, _ in steps if w != 0.0]
+    assert np.ptp(gains) / np.mean(gains) < 0.005, gains
+    assert abs(np.mean(gains) - 1.0) < 0.01
+
+
+def test_pll_and_agc_lock_from_rest_and_hold_through_rate_steps(rate_steps):
+    sim, start, steps = rate_steps
+    cfg = sim.config.drive
+    assert start.locked[-1], 'not locked after the documented lock time'
+    first = start.t[np.argmax(start.locked)]
+    assert first < LOCK_TIME_S
+    assert abs(start.drive_amplitude[-1] / cfg.amplitude_setpoint - 1) < cfg.lock_amplitude_tolerance
+    # The PLL sits on the drive resonance of the linearised model (to the amplitude-
+    # dependent electrostatic shift, < 2e-4 at 1 um in a 10 um gap).
+    assert start.drive_frequency[-1] == pytest.approx(sim.response.drive_frequency, rel=3e-4)
+    for w, _, s in steps:
+        assert s.locked.all(), f'lost lock after the step to {w} rad/s'
+
+
+def test_zero_rate_output_is_zero_without_noise(rate_steps):
+    _, _, steps = rate_steps
+    assert steps[0][0] == 0.0
+    assert abs(steps[0][1]['rate']) < 1e-9
+
+
+def tilted_beams(angle_rad):
+    """midos_gyro with both beams' cross-sections rotated by `angle_rad` about their axis."""
+    data = midos_data()
+    for b in data['beams']:
+        b['width_direction'] = [0.0, math.cos(angle_rad), math.sin(angle_rad)]
+    return data
+
+
+@pytest.mark.parametrize('angle_deg', [0.01, 0.02])
+def test_quadrature_from_a_tilted_beam_cross_section(angle_deg):
+    a = math.radians(angle_deg)
+    k, inert = stiffness_and_inertia(midos_data())
+    # Cross-section principal stiffnesses (width along y, thickness along z), rotated by a.
+    k_yz = (k['y'] - k['z']) * math.sin(a) * math.cos(a)
+    sim = GyroSimulator(device_from_dict(tilted_beams(a)), noise=False)
+    mean, _ = settle_mean(sim, 0.25, 0.05)
+    expected = k_yz / (2 * inert['y'] * 2 * math.pi * mean['drive_frequency'])
+    # 2 %: the closed form ignores the O(a^2) change of k_y, k_z and the drive mode's small
+    # y component; the sign depends on the tilt's sense, the magnitude is the physics.
+    assert abs(mean['quadrature']) == pytest.approx(expected, rel=0.02)
+    # The rate channel sees quadrature only through the demodulation phase error.
+    assert abs(mean['rate']) < 1e-3 * abs(mean['quadrature'])
+
+
+@pytest.mark.parametrize('volts', [0.0, 10.0, 20.0, 30.0])
+def test_sense_frequency_follows_parallel_plate_softening(volts):
+    from memsgyro_sim.analysis.gyro_response import gyro_response
+    from memsgyro_sim.model.assembly import DeviceModel
+    from memsgyro_sim.model.dynamics import Dynamics
+    data = midos_data()
+    k, inert = stiffness_and_inertia(data)
+    e = next(e for e in data['electrodes'] if e['face'] == 'y+')
+    area = (e['extent']['x'][1] - e['extent']['x'][0]) * (e['extent']['z'][1] - e['extent']['z'][0])
+    k_e = 2 * EPS0 * area * volts ** 2 / e['gap'] ** 3       # two facing electrodes
+    f_expected = math.sqrt((k['y'] - k_e) / inert['y']) / (2 * math.pi)
+    dyn = Dynamics(DeviceModel.from_device(device_from_dict(data)))
+    f = gyro_response(dyn, sense_bias=volts).sense_mode_frequency
+    assert f == pytest.approx(f_expected, rel=0.01)
+
+
+def noise_only(source):
+    data = midos_data()
+    data['gyro']['noise'] = {'thermomechanical': source == 'thermomechanical',
+                             'readout': source == 'readout'}
+    return device_from_dict(data)
+
+
+@pytest.mark.parametrize('source', ['thermomechanical', 'readout'])
+def test_zero_rate_noise_matches_the_budget(source):
+    dev = noise_only(source)
+    sim = GyroSimulator(dev, seed=3)
+    sim.run(LOCK_TIME_S + 0.05)                 # lock and let the output filter settle
+    s = sim.run(1.5)
+    budget = noise_budget(dev, sim.bandwidth)
+    assert list(c for c in budget.contributions if c.startswith(source))
+    expected = budget.rate_noise_density_rad_s_rthz * math.sqrt(ENBW_BUTTER4 * sim.bandwidth)
+    # 15 % (issue 3): 1.5 s of a 100 Hz-wide output holds ~300 independent samples, so the
+    # standard deviation itself scatters by ~4 %.
+    assert np.std(s.rate) == pytest.approx(expected, rel=0.15)
+    assert sim.rate_variance == pytest.approx(expected ** 2, rel=1e-3)
+
+
+def test_a_seed_reproduces_a_run_bit_for_bit_and_another_seed_differs():
+    runs = {}
+    for seed in (7, 7, 8):
+        sim = GyroSimulator('midos_gyro', seed=seed)
+        sim.run(0.1)
+        runs.setdefault(seed, []).append(sim.run(0.4))
+    a, b = runs[7]
+    assert np.array_equal(a.rate, b.rate) and np.array_equal(a.position, b.position)
+    c = runs[8][0]
+    assert not np.array_equal(a.rate, c.rate)
+    # Same statistics: each std scatters ~6 % over 0.4 s at 100 Hz.
+    assert np.std(c.rate[100:]) == pytest.approx(np.std(a.rate[100:]), rel=0.25)
+
+
+def test_cross_axis_and_g_sensitivity_are_small_and_measured():
+    sim = GyroSimulator('midos_gyro', noise=False)
+    base, _ = settle_mean(sim, LOCK_TIME_S + 0.05, 0.02)
+    sens = {}
+    for name, setter, value in (('rate_y', sim.set_frame_rate, [0.0, 1.0, 0.0]),
+                                ('rate_z', sim.set_frame_rate, [0.0, 0.0, 1.0]),
+                                ('accel_y', sim.set_specific_force, [0.0, 9.81, 0.0]),
+                                ('accel_z', sim.set_specific_force, [0.0, 0.0, 9.81])):
+        setter(value)
+        mean, _ = settle_mean(sim, 0.06, 0.02)
+        sens[name] = mean['rate'] - base['rate']
+        setter([0.0, 0.0, 0.0])
+        settle_mean(sim, 0.06, 0.02)
+    # Rate about y or z gives no Coriolis force along y for drive along z (W x z_dot has no
+    # y component); by the device's symmetry the cross-axis response is nil.
+    assert abs(sens['rate_y']) < 1e-3 and abs(sens['rate_z']) < 1e-3, sens
+    # 1 g shifts the mass statically (DC), which the demodulator rejects.
+    assert abs(sens['accel_y']) < 1e-3 and abs(sens['accel_z']) < 1e-3, sens
+
+
+def test_pull_in_is_reported_as_contact_not_nan():
+    sim = GyroSimulator('midos_gyro', drive_mode='direct', noise=False)
+    sim.set_drive_voltage(40.0)                 # twice the 18.7 V static pull-in of the plate
+    s = sim.run(0.01)
+    assert s.pulled_in[-1] and sim.pulled_in
+    assert np.all(np.isfinite(s.position)) and np.all(np.isfinite(s.rate))
+    assert s.min_gap_fraction[-1] < sim.device.contact_gap_fraction
+
+
+def test_bad_commands_raise_and_leave_the_run_untouched():
+    sim = GyroSimulator('midos_gyro', noise=False)
+    before = sim.commands
+    for bad in ([math.nan, 0, 0], [0, math.inf, 0], [1e6, 0, 0]):
+        with pytest.raises(ValueError):
+            sim.set_frame_rate(bad)
+    with pytest.raises(ValueError):
+        sim.set_drive_voltage(-1.0)
+    with pytest.raises(ValueError):
+        sim.set_drive_bias(math.nan)
+    after = sim.commands
+    assert all(np.array_equal(before[k], after[k]) for k in before)
