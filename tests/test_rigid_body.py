@@ -3,11 +3,11 @@
 1. A torque-free body spinning about a non-principal axis conserves |H| (the angular
    momentum in inertial axes) and its kinetic energy, to 1e-8 relative over 1000 spin
    periods. The schema needs a suspension, so the body hangs on a bushing of zero
-   stiffness. Integrated with `reference_solution` (DOP853, rtol 1e-10): LawsonRK4 would
-   need about 400 steps per period for 1e-8 over 1000 periods (measured at 200 steps per
-   period: kinetic energy 1.8e-7, |H| 3.2e-7), i.e. several seconds more. The invariants
-   are computed here from the Cardan angles with scipy's rotations, not with the model's
-   kinematics.
+   stiffness. Integrated with `reference_solution` (DOP853, rtol 1e-10; measured |H|
+   4.7e-10, energy 3.4e-9). LawsonRK4 would need more than 400 steps per period for 1e-8
+   over 1000 periods (measured at 400: energy 3.7e-8, |H| 2.6e-8, 7 s), so it is checked
+   here for its order instead. The invariants are computed from the Cardan angles with
+   scipy's rotations, not with the model's kinematics.
 2. A uniform frame acceleration a_F shifts the equilibrium by -m a_F / k per axis, k the
    closed-form stiffness of midos_gyro's beams (closed_forms.py), without its squeeze film
    so that k is the beams' alone.
@@ -33,7 +33,7 @@ from memsgyro_sim.model.assembly import DeviceModel
 from memsgyro_sim.model.device import device_from_dict, resolve_device_path
 from memsgyro_sim.model.dynamics import Dynamics
 from memsgyro_sim.sim.inputs import Inputs
-from memsgyro_sim.sim.integrator import reference_solution
+from memsgyro_sim.sim.integrator import LawsonRK4, reference_solution
 
 ZERO6 = [[0.0] * 6] * 6
 
@@ -74,24 +74,36 @@ def invariants(states, inertia):
     return np.array(H), np.array(T)
 
 
-@pytest.mark.slow
-def test_torque_free_body_conserves_H_and_energy():
-    # Principal moments 1 : 2 : 2.6 with principal axes turned 0.19 rad from the device
-    # axes; spin along device x, 0.19 rad off the axis of least inertia: the body nutates
-    # (theta2 swings by 0.76 rad) but stays clear of the Cardan singularity theta2 = pi/2.
+W0 = 2 * np.pi * 1000.0                          # spin rate [rad/s]: one period per ms
+# Solver scales of this motion: angles ~1 rad, rates ~W0 (translation stays zero).
+SPIN_SCALES = np.r_[np.ones(3), np.full(3, 1e-6), np.full(3, W0), np.full(3, 1e-6 * W0)]
+
+
+@pytest.fixture(scope='module')
+def spinning_body():
+    """(Dynamics, inertia, initial state) of a free body spinning about a non-principal axis.
+
+    Principal moments 1 : 2 : 2.6 with principal axes turned 0.19 rad from the device axes;
+    spin W0 along device x, 0.19 rad off the axis of least inertia: the body nutates (theta2
+    swings by 0.76 rad) but stays clear of the Cardan singularity theta2 = pi/2.
+    """
     turn = Rotation.from_rotvec([0.1, 0.15, 0.05]).as_matrix()
     inertia = turn @ np.diag([1.0, 2.0, 2.6]) @ turn.T * 1e-14
     dyn = Dynamics(DeviceModel.from_device(device_from_dict(
         direct_body_device('free', inertia.tolist(), ZERO6))))
-    w0 = 2 * np.pi * 1000.0
-    periods = 1000
     y0 = np.zeros(12)
-    y0[6] = w0                                     # theta = 0, so B = 1: omega = (w0, 0, 0)
-    t = np.linspace(0.0, periods * 2 * np.pi / w0, 1001)
+    y0[6] = W0                                     # theta = 0, so B = 1: omega = (W0, 0, 0)
+    return dyn, inertia, y0
+
+
+@pytest.mark.slow
+def test_torque_free_body_conserves_H_and_energy(spinning_body):
+    dyn, inertia, y0 = spinning_body
+    periods = 1000
+    t = np.linspace(0.0, periods * 2 * np.pi / W0, 1001)
     rtol = 1e-10
-    scales = np.r_[np.ones(3), np.full(3, 1e-6), np.full(3, w0), np.full(3, 1e-6 * w0)]
     traj = reference_solution(dyn, Inputs(dyn.model.source_names), t, y0=y0, rtol=rtol,
-                              atol=rtol * scales)
+                              atol=rtol * SPIN_SCALES)
     H, T = invariants(traj.y, inertia)
     h = np.linalg.norm(H, axis=1)
     dh, dT = np.abs(h / h[0] - 1).max(), np.abs(T / T[0] - 1).max()
@@ -99,6 +111,25 @@ def test_torque_free_body_conserves_H_and_energy():
           f'{np.abs(H - H[0]).max() / h[0]:.2e}; theta2 up to {np.abs(traj.y[:, 1]).max():.2f}')
     assert np.abs(traj.y[:, 1]).max() > 0.5, 'the spin should nutate (non-principal axis)'
     assert dh < 1e-8 and dT < 1e-8
+
+
+def test_lawson_rk4_is_fourth_order_on_the_nutating_body(spinning_body):
+    """Here the whole motion is in the stepper's nonlinear remainder (no spring: L only
+    integrates positions), unlike midos_gyro's near-linear response (test_integrator.py).
+    Ten periods at 100 and 200 steps per period against DOP853 at rtol 1e-12: the angle
+    error must fall by 2^p, p within 4 +- 0.5 (measured 15.5, p = 3.95)."""
+    dyn, _, y0 = spinning_body
+    period = 2 * np.pi / W0
+    t_end = 10 * period
+    inputs = Inputs(dyn.model.source_names)
+    ref = reference_solution(dyn, inputs, np.array([0.0, t_end]), y0=y0, rtol=1e-12,
+                             atol=1e-12 * SPIN_SCALES).y[-1]
+    err = [np.abs(LawsonRK4(dyn, period / n).run(inputs, t_end, y0=y0).y[-1, :3]
+                  - ref[:3]).max() for n in (100, 200)]
+    order = math.log2(err[0] / err[1])
+    print(f'angle error after 10 periods: {err[0]:.2e} rad (100 steps), {err[1]:.2e} rad '
+          f'(200 steps): order {order:.2f}')
+    assert 3.5 < order < 4.5
 
 
 # --- 2. uniform frame acceleration ------------------------------------------------------------
