@@ -15,7 +15,8 @@ import pytest
 import yaml
 
 from memsgyro_sim.model.device import (Device, DeviceError, bundled_device_names,
-                                       bundled_devices_dir, device_from_dict, load_device)
+                                       bundled_devices_dir, device_from_dict, device_yaml_text,
+                                       load_device)
 from memsgyro_sim.model.mass_properties import body_mass_properties
 
 BUNDLED = ('midos_gyro', 'torsion_actuator', 'torsion_resonator')
@@ -581,3 +582,12 @@ def test_a_loaded_device_is_complete_and_frozen():
     model = DeviceModel.from_device(dev)
     assert model.element_names == ['beam_left', 'beam_right', 'measured_loss',
                                    'film_bar_left', 'film_bar_right']
+
+
+def test_an_integer_too_large_for_a_float_is_a_device_error_not_an_overflow(tmp_path):
+    huge = "1" + "0" * 400
+    text = device_yaml_text("midos_gyro").replace("thickness: 20.0e-6", "thickness: " + huge, 1)
+    path = tmp_path / 'huge.yaml'
+    path.write_text(text)
+    with pytest.raises(DeviceError, match=r'body\.thickness.*<= 0\.01'):
+        load_device(path)

@@ -594,7 +594,7 @@ def format_validation_error(source: str, err: ValidationError, model_cls=None) -
 def _is_number_text(value) -> bool:
     try:
         float(value)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         return False
     return isinstance(value, str)
 
