@@ -1,0 +1,271 @@
+"""The metrics a sweep can compute at a point, by name: a registry of metric groups.
+
+A group is one computation that yields several metrics (the modal analysis gives every
+mode frequency and Q at once); `--metric NAME` picks metrics, and each group a point needs
+runs once. Register a new group with `@metric_group(...)` below; its function takes the
+validated Device, the EvalOptions and the point's seed and returns {metric name: value}, or
+raises PointFailure(status, reason) for a point that has no value (e.g. pull-in).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Callable
+
+import numpy as np
+
+# Failure statuses a point row can carry (besides 'ok').
+STATUSES = ('ok', 'invalid', 'pull_in', 'no_convergence', 'error')
+
+
+class PointFailure(Exception):
+    """A point without metric values; status is one of STATUSES, reason says why."""
+
+    def __init__(self, status: str, reason: str):
+        super().__init__(f'{status}: {reason}')
+        self.status, self.reason = status, reason
+
+
+@dataclass(frozen=True)
+class Metric:
+    name: str
+    unit: str
+    group: str
+    description: str
+
+
+@dataclass(frozen=True)
+class EvalOptions:
+    """Settings every point of a sweep shares (stored in the sweep manifest)."""
+
+    bandwidth_hz: float = 10.0     # bandwidth of the MDR [Hz] (as `memsgyro mdr`)
+    duration_s: float = 0.5        # measured simulated time of a time-domain run [s]
+
+    def __post_init__(self):
+        for name, v in (('bandwidth', self.bandwidth_hz), ('duration', self.duration_s)):
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f'--{name} must be a positive number, got {v}')
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+METRICS: dict[str, Metric] = {}
+_GROUPS: dict[str, Callable] = {}
+
+
+def metric_group(group: str, metrics: list[tuple[str, str, str]]):
+    """Register `fn(device, options, seed) -> {name: value}` for (name, unit, description)s."""
+    def register(fn):
+        _GROUPS[group] = fn
+        for name, unit, description in metrics:
+            METRICS[name] = Metric(name, unit, group, description)
+        return fn
+    return register
+
+
+def check_metrics(names) -> list[str]:
+    """The names, de-duplicated in order; an unknown one raises ValueError listing all."""
+    out = list(dict.fromkeys(names))
+    unknown = [n for n in out if n not in METRICS]
+    if unknown:
+        raise ValueError(f'--metric: unknown {", ".join(unknown)}; available: '
+                         f'{", ".join(METRICS)}')
+    if not out:
+        raise ValueError('--metric: give at least one metric')
+    return out
+
+
+@dataclass(frozen=True)
+class Threshold:
+    """Acceptance of one metric, `METRIC<=VALUE` (or >=, <, >), for the yield of a sweep."""
+
+    metric: str
+    op: str
+    value: float
+
+    OPS = ('<=', '>=', '<', '>')
+
+    @classmethod
+    def parse(cls, text: str) -> 'Threshold':
+        for op in cls.OPS:                 # two-character operators first
+            name, sep, value = text.partition(op)
+            if sep:
+                break
+        else:
+            raise ValueError(f'--threshold must look like METRIC<=VALUE (or >=, <, >), '
+                             f'got {text!r}')
+        from memsgyro_sim.analysis.sweep_spec import finite_number
+        name = name.strip()
+        check_metrics([name])
+        return cls(name, op, finite_number(value.strip(), f'--threshold {text}: VALUE'))
+
+    @property
+    def text(self) -> str:
+        return f'{self.metric} {self.op} {self.value:g} {METRICS[self.metric].unit}'
+
+    def count(self, table) -> tuple[int, int]:
+        """(points that pass, all points) of a sweep table; failed points do not pass."""
+        return int(self.passes(table[self.metric]).sum()), len(table)
+
+    def passes(self, values) -> np.ndarray:
+        """Which values pass; NaN (a failed point) never does."""
+        v = np.asarray(values, float)
+        with np.errstate(invalid='ignore'):
+            return {'<=': v <= self.value, '>=': v >= self.value, '<': v < self.value,
+                    '>': v > self.value}[self.op]
+
+
+def evaluate(device, names: list[str], options: EvalOptions, seed: int) -> dict[str, float]:
+    """{name: value} of the requested metrics; each needed group runs once."""
+    values: dict[str, float] = {}
+    for group in dict.fromkeys(METRICS[n].group for n in names):
+        values.update(_GROUPS[group](device, options, seed))
+    return {n: float(values[n]) for n in names}
+
+
+# --- linearised model ------------------------------------------------------------------
+
+def _operating_point(device):
+    """(Dynamics, DC volts, equilibrium state) at the gyro's DC biases, checked.
+
+    No equilibrium found is 'no_convergence'; the equilibrium counts as pulled in when
+    the body touches an electrode there or it is unstable (an eigenvalue with
+    Re lambda > 1e-6 |lambda|: a statically unstable equilibrium has a positive real
+    eigenvalue, Lyapunov's indirect method). Without a gyro section the biases are zero.
+    """
+    from memsgyro_sim.analysis.equilibrium import jacobian, static_equilibrium
+    from memsgyro_sim.analysis.gyro_response import operating_volts
+    from memsgyro_sim.model.assembly import DeviceModel
+    from memsgyro_sim.model.dynamics import Dynamics
+    dyn = Dynamics(DeviceModel.from_device(device))
+    volts = (np.zeros(dyn.n_sources) if device.gyro is None
+             else operating_volts(dyn, device.gyro))
+    x_eq, residual = static_equilibrium(dyn, volts)
+    y_eq = np.r_[x_eq, np.zeros(6)]
+    if residual > 1e-9:
+        raise PointFailure('no_convergence', f'no static equilibrium found at the DC biases '
+                           f'{volts.tolist()} V (relative residual {residual:.3g}; beyond '
+                           f'pull-in?)')
+    if dyn.in_contact(y_eq):
+        raise PointFailure('pull_in', f'the equilibrium touches an electrode (gap fraction '
+                           f'{dyn.min_gap_fraction(y_eq):.3g})')
+    lam = np.linalg.eigvals(jacobian(dyn, y_eq, volts))
+    if np.any(lam.real > 1e-6 * np.abs(lam)):
+        raise PointFailure('pull_in', f'the equilibrium at the DC biases {volts.tolist()} V '
+                           f'is unstable (eigenvalue {lam[np.argmax(lam.real)]:.4g} 1/s)')
+    return dyn, volts, y_eq
+
+
+def _mode_of(found, dof: str, role: str):
+    for m in found:            # sorted by frequency: the lowest mode the DOF dominates
+        if m.dominant_dof == dof and m.frequency_hz > 0:
+            return m
+    raise PointFailure('error', f'no oscillating mode is dominated by the {role} coordinate '
+                       f'{dof!r}; modes: ' + ', '.join(f'{m.frequency_hz:.6g} Hz {m.dominant_dof}'
+                                                       for m in found))
+
+
+@metric_group('modes', [
+    ('f_drive_hz', 'Hz', 'frequency of the drive mode (dominated by gyro.drive.dof)'),
+    ('f_sense_hz', 'Hz', 'frequency of the sense mode (dominated by gyro.sense.dof)'),
+    ('split_hz', 'Hz', 'frequency split f_sense - f_drive'),
+    ('q_drive', '1', 'quality factor of the drive mode'),
+    ('q_sense', '1', 'quality factor of the sense mode'),
+])
+def _modes(device, options: EvalOptions, seed: int) -> dict:
+    """Modes of the equations linearised about the biased equilibrium (analysis/modes.py);
+    without a gyro section the drive is z and the sense y."""
+    from memsgyro_sim.analysis.modes import modes
+    dyn, volts, _ = _operating_point(device)
+    found, _ = modes(dyn, volts)
+    gyro = device.gyro
+    drive = _mode_of(found, gyro.drive.dof if gyro else 'z', 'drive')
+    sense = _mode_of(found, gyro.sense.dof if gyro else 'y', 'sense')
+    return {'f_drive_hz': drive.frequency_hz, 'f_sense_hz': sense.frequency_hz,
+            'split_hz': sense.frequency_hz - drive.frequency_hz,
+            'q_drive': drive.q, 'q_sense': sense.q}
+
+
+@metric_group('noise_budget', [
+    ('scale_factor', 'm/(rad/s)', 'sense amplitude per rad/s at the drive set-point'),
+    ('rate_noise_density_rad_s_rthz', 'rad/s/sqrt(Hz)', 'one-sided rate noise density'),
+    ('arw_deg_rth', 'deg/sqrt(h)', 'angle random walk N (IEEE 952, two-sided)'),
+    ('mdr_rad_s', 'rad/s', 'minimum detectable rate: density x sqrt(--bandwidth)'),
+])
+def _noise_budget(device, options: EvalOptions, seed: int) -> dict:
+    """analysis/noise_budget.py at the checked operating point (conventions: docs/noise.md)."""
+    from memsgyro_sim.analysis.noise_budget import noise_budget
+    _operating_point(device)
+    nb = noise_budget(device, options.bandwidth_hz)
+    return {'scale_factor': nb.scale_factor,
+            'rate_noise_density_rad_s_rthz': nb.rate_noise_density_rad_s_rthz,
+            'arw_deg_rth': nb.arw_deg_rth, 'mdr_rad_s': nb.mdr_rad_s}
+
+
+# --- time domain: GyroSimulator with noise ---------------------------------------------
+
+LOCK_TIMEOUT_S = 2.0       # simulated time the drive loop gets to lock
+TEST_RATE_FRACTION = 0.1   # the rate step, as a fraction of gyro.full_scale
+
+
+@metric_group('time_domain', [
+    ('td_bias_rad_s', 'rad/s', 'time domain: mean rate output at zero input'),
+    ('td_rate_noise_density_rad_s_rthz', 'rad/s/sqrt(Hz)', 'time domain: std of the '
+     'zero-input rate output over sqrt(ENBW of the output filter)'),
+    ('td_arw_deg_rth', 'deg/sqrt(h)', 'time domain: ARW from that density (IEEE 952)'),
+    ('td_mdr_rad_s', 'rad/s', 'time domain: that density x sqrt(--bandwidth)'),
+    ('td_scale_factor_error', '1', 'time domain: (mean output change) / (rate step) - 1'),
+])
+def _time_domain(device, options: EvalOptions, seed: int) -> dict:
+    """A GyroSimulator run seeded with the point's seed: the drive locks (at most
+    LOCK_TIMEOUT_S), then duration/2 at zero rate and, after the output filter and the frame
+    filter settle, duration/2 at a rate step of TEST_RATE_FRACTION x full scale.
+
+    White noise of one-sided density n through a filter of equivalent noise bandwidth B has
+    variance n^2 B, so n = std / sqrt(B) (ENBW of the Butterworth output filter, sim/filters.py).
+    """
+    from memsgyro_sim.analysis.noise_budget import arw_deg_rth
+    from memsgyro_sim.sim.filters import butterworth_enbw
+    from memsgyro_sim.sim.gyro import GyroSimulator
+    _operating_point(device)
+    sim = GyroSimulator(device, seed=seed)
+    n_lock = int(np.ceil(LOCK_TIMEOUT_S / sim.output_period))
+    step = max(1, int(round(0.01 / sim.output_period)))
+    for _ in range(0, n_lock, step):
+        out = sim.advance(step)
+        if out.locked[-1] or out.pulled_in.any():
+            break
+    _check_run(out, out.locked[-1:], f'within {LOCK_TIMEOUT_S:g} s')
+    cfg = device.gyro
+    half = max(2, int(round(0.5 * options.duration_s / sim.output_period)))
+    settle = int(np.ceil((10.0 / (2 * np.pi * sim.bandwidth) + 10 * cfg.frame_time_constant)
+                         / sim.output_period))
+    sim.advance(settle)
+    zero = sim.advance(half)
+    _check_run(zero, zero.locked, 'at zero rate')
+    test_rate = TEST_RATE_FRACTION * cfg.full_scale
+    w = np.zeros(3)
+    w[sim.rate_axis] = test_rate
+    sim.set_frame_rate(w)
+    sim.advance(settle)
+    stepped = sim.advance(half)
+    _check_run(stepped, stepped.locked, 'at the rate step')
+    density = float(np.std(zero.rate) / np.sqrt(butterworth_enbw(cfg.sense.filter_order,
+                                                                 sim.bandwidth)))
+    return {'td_bias_rad_s': float(np.mean(zero.rate)),
+            'td_rate_noise_density_rad_s_rthz': density,
+            'td_arw_deg_rth': float(arw_deg_rth(density)),
+            'td_mdr_rad_s': density * float(np.sqrt(options.bandwidth_hz)),
+            'td_scale_factor_error': float((np.mean(stepped.rate) - np.mean(zero.rate))
+                                           / test_rate - 1)}
+
+
+def _check_run(samples, locked, when: str) -> None:
+    """PointFailure if the body touched an electrode, or the drive was not locked."""
+    if samples.pulled_in.any():
+        t = samples.t[np.argmax(samples.pulled_in)]
+        raise PointFailure('pull_in', f'the body touched an electrode at t = {t:.4g} s')
+    if not np.all(locked):
+        raise PointFailure('no_convergence', f'the drive loop was not locked {when}')

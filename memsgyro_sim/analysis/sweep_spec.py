@@ -1,0 +1,224 @@
+"""What a sweep runs: its parameters (`KEY=RANGE`), the points they span, and each point's seed.
+
+RANGE, optionally prefixed by `abs:` (the default) or `rel:`:
+
+    grid        LO:HI:N         N >= 2 values, linearly spaced from LO to HI
+                log:LO:HI:N     N >= 2 values, logarithmically spaced (abs only, 0 < LO, HI)
+                V1,V2,...       the listed values (one value fixes the parameter)
+    Monte Carlo normal:SIGMA    a deviation drawn from N(0, SIGMA^2) (or normal:MEAN:SIGMA)
+                uniform:HALF    a deviation drawn from U(-HALF, HALF) (or uniform:LO:HI)
+
+A grid value v sets the key to v (`abs`) or to nominal * (1 + v) (`rel`); a Monte-Carlo
+deviation d sets it to nominal + d (`abs`) or nominal * (1 + d) (`rel`). The row of a point
+stores v or d under the key path, as given.
+
+Points are the product of the grid parameters (first parameter outermost), each repeated
+`samples` times (sample innermost): index = grid_index * samples + sample. Point i's seed
+is drawn from numpy's SeedSequence(master_seed, spawn_key=(i,)), so it depends on the
+master seed and the index only, never on workers or order; its Monte-Carlo deviations are
+drawn, in parameter order, from default_rng(seed), and a time-domain run uses the same seed.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from memsgyro_sim.model.key_paths import parse_key_path, set_value
+
+MODES = ('abs', 'rel')
+MAX_POINTS = 10_000_000
+
+
+class SweepSpecError(ValueError):
+    """A --param, --samples or --seed that cannot be run; the message names it."""
+
+
+@dataclass(frozen=True)
+class Param:
+    """One swept key path: grid values, or a Monte-Carlo distribution of its deviation."""
+
+    key: str
+    text: str                      # RANGE as written
+    mode: str                      # 'abs' or 'rel'
+    values: tuple = ()             # grid values (empty for a distribution)
+    distribution: str = ''         # 'normal' or 'uniform' (empty for a grid)
+    arguments: tuple = ()          # normal: (mean, sigma); uniform: (low, high)
+    log: bool = False              # grid values logarithmically spaced
+
+    @property
+    def random(self) -> bool:
+        return bool(self.distribution)
+
+    @property
+    def change(self) -> str:
+        """The key_paths change this parameter's value makes."""
+        if self.mode == 'rel':
+            return 'relative'
+        return 'add' if self.random else 'set'
+
+    def draw(self, rng: np.random.Generator) -> float:
+        if self.distribution == 'normal':
+            return float(rng.normal(*self.arguments))
+        return float(rng.uniform(*self.arguments))
+
+    def describe(self) -> dict:
+        return {'key': self.key, 'range': self.text, 'mode': self.mode, 'change': self.change,
+                'distribution': self.distribution or None, 'n_values': len(self.values),
+                'log': self.log}
+
+
+def finite_number(text: str, what: str) -> float:
+    """float(text), or SweepSpecError naming `what` if it is not a finite number."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise SweepSpecError(f'{what}: {text!r} is not a number') from None
+    if not math.isfinite(v):
+        raise SweepSpecError(f'{what}: {text!r} is not finite')
+    return v
+
+
+def _numbers(item: str, fields: list[str], what: str) -> list[float]:
+    return [finite_number(f, f'--param {item}: {what}') for f in fields]
+
+
+def _count(item: str, text: str) -> int:
+    if not text.strip().isdigit() or int(text) < 2:
+        raise SweepSpecError(f'--param {item}: the number of values N must be an integer '
+                             f'>= 2, got {text!r} (write one value as V)')
+    return int(text)
+
+
+def parse_param(item: str) -> Param:
+    """'beams.*.width=rel:-0.1:0.1:21' -> Param; raises SweepSpecError naming the item."""
+    key, sep, rng = item.partition('=')
+    key, rng = key.strip(), rng.strip()
+    if not sep or not key or not rng:
+        raise SweepSpecError(f'--param must look like KEY=RANGE, got {item!r}')
+    parse_key_path(key)
+    fields = rng.split(':')
+    mode = fields.pop(0) if fields[0] in MODES else 'abs'
+    if not fields or not fields[0]:
+        raise SweepSpecError(f'--param {item}: nothing after {mode}:')
+    kind, args = fields[0], fields[1:]
+    if kind in ('normal', 'uniform'):
+        nums = _numbers(item, args, f'the {kind} arguments')
+        if kind == 'normal':
+            if len(nums) not in (1, 2):
+                raise SweepSpecError(f'--param {item}: write normal:SIGMA or normal:MEAN:SIGMA')
+            mean, sigma = ([0.0] + nums)[-2:]
+            if not sigma > 0:
+                raise SweepSpecError(f'--param {item}: SIGMA must be > 0, got {sigma:g}')
+            return Param(key, rng, mode, distribution=kind, arguments=(mean, sigma))
+        if len(nums) not in (1, 2):
+            raise SweepSpecError(f'--param {item}: write uniform:HALF or uniform:LO:HI')
+        low, high = (-abs(nums[0]), abs(nums[0])) if len(nums) == 1 else nums
+        if not high > low:
+            raise SweepSpecError(f'--param {item}: uniform needs LO < HI (HALF > 0)')
+        return Param(key, rng, mode, distribution=kind, arguments=(low, high))
+    if kind == 'log':
+        if mode == 'rel':
+            raise SweepSpecError(f'--param {item}: log spacing needs absolute values (rel '
+                                 f'changes may be <= 0); write abs:log:LO:HI:N')
+        if len(args) != 3:
+            raise SweepSpecError(f'--param {item}: write log:LO:HI:N')
+        lo, hi = _numbers(item, args[:2], 'LO and HI')
+        if not (lo > 0 and hi > 0):
+            raise SweepSpecError(f'--param {item}: log spacing needs LO > 0 and HI > 0')
+        return Param(key, rng, mode, values=tuple(float(v) for v in
+                                                  np.geomspace(lo, hi, _count(item, args[2]))),
+                     log=True)
+    if len(fields) == 3:
+        lo, hi = _numbers(item, fields[:2], 'LO and HI')
+        values = np.linspace(lo, hi, _count(item, fields[2]))
+    elif len(fields) == 1:
+        values = _numbers(item, [v for v in fields[0].split(',')], 'the listed values')
+    else:
+        raise SweepSpecError(f'--param {item}: RANGE must be LO:HI:N, log:LO:HI:N, '
+                             f'V1,V2,..., normal:SIGMA or uniform:HALF (after an optional '
+                             f'abs: or rel:)')
+    return Param(key, rng, mode, values=tuple(float(v) for v in values))
+
+
+def point_seed(master_seed: int, index: int) -> int:
+    """Seed of point `index`: SeedSequence(master_seed, spawn_key=(index,)), 63 bits."""
+    state = np.random.SeedSequence(master_seed, spawn_key=(index,)).generate_state(1, np.uint64)
+    return int(state[0] >> np.uint64(1))
+
+
+@dataclass(frozen=True)
+class Point:
+    """One point: its index, seed and the value (grid) or deviation (Monte Carlo) per param."""
+
+    index: int
+    seed: int
+    values: tuple
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """Parameters, Monte-Carlo samples per grid point, and the master seed."""
+
+    params: tuple
+    samples: int = 1
+    seed: int = 0
+
+    def __post_init__(self):
+        if not self.params:
+            raise SweepSpecError('give at least one --param KEY=RANGE')
+        keys = [p.key for p in self.params]
+        if len(set(keys)) != len(keys):
+            raise SweepSpecError(f'--param: a key path is given twice ({keys})')
+        if not (isinstance(self.samples, int) and self.samples >= 1):
+            raise SweepSpecError(f'--samples must be an integer >= 1, got {self.samples!r}')
+        if not (isinstance(self.seed, int) and self.seed >= 0):
+            raise SweepSpecError(f'--seed must be an integer >= 0, got {self.seed!r}')
+        if self.n_points > MAX_POINTS:
+            raise SweepSpecError(f'the sweep has {self.n_points} points; at most {MAX_POINTS}')
+
+    @property
+    def grid(self) -> list:
+        return [p for p in self.params if not p.random]
+
+    @property
+    def random(self) -> list:
+        return [p for p in self.params if p.random]
+
+    @property
+    def n_points(self) -> int:
+        return math.prod(len(p.values) for p in self.grid) * self.samples
+
+    def points(self) -> list[Point]:
+        """Every point in index order."""
+        out = []
+        for g, grid_values in enumerate(itertools.product(*(p.values for p in self.grid))):
+            for s in range(self.samples):
+                index = g * self.samples + s
+                seed = point_seed(self.seed, index)
+                rng = np.random.default_rng(seed)
+                drawn = iter([p.draw(rng) for p in self.random])
+                grid_iter = iter(grid_values)
+                values = tuple(next(drawn) if p.random else next(grid_iter)
+                               for p in self.params)
+                out.append(Point(index, seed, values))
+        return out
+
+    def apply(self, data: dict, values) -> dict:
+        """The device mapping with every parameter changed by its value at one point."""
+        for p, v in zip(self.params, values):
+            data = set_value(data, p.key, v, p.change)
+        return data
+
+    def check(self, data: dict) -> None:
+        """Raise BadKeyPath now for a key path the device does not have, or a change it
+        cannot take (e.g. a relative change of a value the file leaves to another key)."""
+        for p in self.params:
+            set_value(data, p.key, 0.0 if p.change != 'set' else p.values[0], p.change)
+
+    def describe(self) -> dict:
+        return {'params': [p.describe() for p in self.params], 'samples': self.samples,
+                'seed': self.seed, 'n_points': self.n_points}

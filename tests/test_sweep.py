@@ -1,0 +1,347 @@
+"""Sweeps: key paths, RANGE syntax and seeds, metrics against closed forms, Dask vs serial,
+kill-and-resume, per-point failure rows, plots and the `memsgyro sweep` command."""
+
+import copy
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+from scipy.constants import epsilon_0
+
+import closed_forms
+from memsgyro_sim.analysis.noise_budget import noise_budget
+from memsgyro_sim.analysis.sweep import (SweepStoreError, prepare_sweep, read_manifest,
+                                         read_table, run_sweep)
+from memsgyro_sim.analysis.sweep_metrics import EvalOptions, evaluate
+from memsgyro_sim.analysis.sweep_spec import SweepSpec, SweepSpecError, parse_param, point_seed
+from memsgyro_sim.cli import main
+from memsgyro_sim.model.device import device_from_dict, device_yaml_text, load_device
+from memsgyro_sim.model.key_paths import BadKeyPath, get_value, resolve, set_value, unit_of
+
+MODE_METRICS = ['f_drive_hz', 'f_sense_hz', 'split_hz', 'q_drive', 'q_sense']
+# As written in config/devices/midos_gyro.yaml.
+WIDTH, BIAS_GAP, PRESSURE = 32.4e-6, 3.0e-6, 1.333
+
+
+@pytest.fixture
+def data():
+    return yaml.safe_load(device_yaml_text('midos_gyro'))
+
+
+# --- key paths ------------------------------------------------------------------------------
+
+def test_key_path_get(data):
+    assert resolve(data, 'beams.*.width') == [('beams.0.width', WIDTH), ('beams.1.width', WIDTH)]
+    assert resolve(data, 'beams[name=beam_right].width') == [('beams.1.width', WIDTH)]
+    assert resolve(data, 'beams.beam_left.width') == [('beams.0.width', WIDTH)]
+    assert get_value(data, 'electrodes.sense_bias_ypos.gap') == BIAS_GAP
+    assert get_value(data, 'environment.pressure') == PRESSURE
+    assert get_value(data, 'gyro.sense.dc_bias') == 0.0
+    assert get_value(data, 'body.outline.rectangle.x.1') == 600.0e-6
+    # Left out of the file: the schema default (101325 Pa), or None where the default comes
+    # from elsewhere (a film's pressure from the environment).
+    del data['environment']
+    assert get_value(data, 'environment.pressure') == 101325.0
+    assert get_value(data, 'squeeze_films.*.pressure') is None
+    assert unit_of(data, 'beams.*.width') == 'm' and unit_of(data, 'gyro.sense.dc_bias') == 'V'
+
+
+def test_key_path_set(data):
+    before = copy.deepcopy(data)
+    wider = set_value(data, 'beams.*.width', 0.01, 'relative')
+    assert [b['width'] for b in wider['beams']] == [WIDTH * 1.01] * 2
+    assert data == before                                      # the input is not modified
+    shifted = set_value(data, 'beams.0.width', 1e-6, 'add')
+    assert [b['width'] for b in shifted['beams']] == [WIDTH + 1e-6, WIDTH]
+    films = set_value(data, 'squeeze_films.*.pressure', 10.0)  # a key the file leaves out
+    assert device_from_dict(films).squeeze_films[0].pressure == 10.0
+    del data['environment']
+    env = set_value(data, 'environment.pressure', 2.0)         # a section the file leaves out
+    assert env['environment'] == {'pressure': 2.0}
+    assert device_from_dict(env).environment.temperature == 300.0
+    quad = set_value(data, 'electrodes.*.quadrature', 6.0)     # integer field: stored as int
+    assert [e['quadrature'] for e in quad['electrodes']] == [6, 6, 6]
+    device_from_dict(quad)
+
+
+@pytest.mark.parametrize('path, words', [
+    ('beams.0.widht', ["'widht'", 'valid keys:', 'width', 'thickness', 'material']),
+    ('beams.beam_middle.width', ['beam_middle', 'beam_left', 'beam_right', '0..1']),
+    ('beams.2.width', ['no element 2', '0..1']),
+    ('gyro.*', ['"*"', 'rate_axis', 'sense']),
+    ('bushings.*.stiffness', ['bushings is empty']),
+    ('beams.0.width.x', ['beams.0.width is a value']),
+    ('materials.steel.density', ["'steel'", 'silicon']),
+    ('gyro.sense.dcbias', ['gyro.sense', 'dc_bias', 'bandwidth']),
+    ('beams..width', ['empty part']),
+    ('beams.', ['ends with']),
+])
+def test_key_path_errors(data, path, words):
+    with pytest.raises(BadKeyPath) as err:
+        resolve(data, path)
+    for w in words:
+        assert w in str(err.value), (w, str(err.value))
+
+
+def test_key_path_change_errors(data):
+    with pytest.raises(BadKeyPath, match='needs a number'):
+        set_value(data, 'squeeze_films.*.pressure', 0.1, 'relative')   # None has no scale
+    with pytest.raises(BadKeyPath, match='unknown change'):
+        set_value(data, 'beams.0.width', 0.1, 'percent')
+    with pytest.raises(BadKeyPath, match='the matches differ'):
+        get_value(set_value(data, 'beams.0.width', 1e-6, 'add'), 'beams.*.width')
+
+
+# --- RANGE syntax and seeds -------------------------------------------------------------------
+
+def test_ranges():
+    p = parse_param('beams.*.width=rel:-0.1:0.1:5')
+    assert (p.mode, p.change) == ('rel', 'relative')
+    assert p.values == pytest.approx([-0.1, -0.05, 0.0, 0.05, 0.1], abs=1e-15)
+    assert parse_param('environment.pressure=log:1:100:3').values == pytest.approx([1, 10, 100])
+    assert parse_param('gyro.sense.dc_bias=0,2.5,5').values == (0.0, 2.5, 5.0)
+    n = parse_param('beams.*.width=rel:normal:0.01')
+    assert (n.distribution, n.arguments, n.change) == ('normal', (0.0, 0.01), 'relative')
+    u = parse_param('environment.pressure=uniform:0.5')
+    assert (u.arguments, u.change) == ((-0.5, 0.5), 'add')
+
+
+@pytest.mark.parametrize('item, words', [
+    ('beams.*.width', ['KEY=RANGE']),
+    ('beams.*.width=rel:-0.1:0.1:1', ['N must be an integer >= 2']),
+    ('beams.*.width=rel:log:0.1:1:3', ['log spacing needs absolute']),
+    ('environment.pressure=log:0:1:3', ['LO > 0']),
+    ('beams.*.width=normal:0', ['SIGMA must be > 0']),
+    ('beams.*.width=uniform:1:1', ['LO < HI']),
+    ('beams.*.width=a,b', ["'a' is not a number"]),
+    ('beams.*.width=1:2:3:4', ['RANGE must be']),
+    ('beams.*.width=rel:nan,1', ['not finite']),
+])
+def test_bad_ranges(item, words):
+    with pytest.raises(SweepSpecError) as err:
+        parse_param(item)
+    for w in words + [item.split('=')[0]]:
+        assert w in str(err.value)
+
+
+def test_points_seeds_and_draws():
+    spec = SweepSpec((parse_param('gyro.sense.dc_bias=0,10'),
+                      parse_param('beams.*.width=rel:normal:0.01')), samples=1000, seed=42)
+    points = spec.points()
+    assert [p.index for p in points] == list(range(2000))
+    # Seeds: numpy's SeedSequence.spawn gives child i the spawn key (i,).
+    children = np.random.SeedSequence(42).spawn(3)
+    for i in range(3):
+        assert points[i].seed == int(children[i].generate_state(1, np.uint64)[0] >> 1)
+    assert len({p.seed for p in points}) == 2000
+    # Grid outermost, samples innermost; each deviation is the first normal draw of
+    # default_rng(seed), so a row's seed alone reproduces it.
+    assert [p.values[0] for p in points[998:1002]] == [0.0, 0.0, 10.0, 10.0]
+    for p in points[:5]:
+        assert p.values[1] == np.random.default_rng(p.seed).normal(0.0, 0.01)
+    d = np.array([p.values[1] for p in points])
+    # 2000 draws of N(0, 0.01^2): the mean within 4 standard errors, the std within 10 %.
+    assert abs(d.mean()) < 4 * 0.01 / math.sqrt(2000)
+    assert d.std() == pytest.approx(0.01, rel=0.1)
+    assert point_seed(42, 5) == points[5].seed
+
+
+# --- metrics against closed forms -----------------------------------------------------------
+
+def _sweep_table(tmp_path, params, metrics, **kw):
+    sweep = prepare_sweep('midos_gyro', params, metrics=metrics, **kw)
+    return run_sweep(sweep, tmp_path / 'run.parquet', workers=0, progress=False).table
+
+
+def test_sense_frequency_and_pullin_against_closed_forms(tmp_path, data):
+    """f_sense follows the guided-beam closed form, f_y = sqrt(k_y / m) / 2 pi with
+    k_y = 2 x 12 E I / L^3 (tests/closed_forms.py), and the side-electrode bias V softens it
+    as f_y sqrt(1 - V^2 / V_pi^2): two parallel plates of area A and gap g at the same V add
+    -2 eps0 A V^2 / g^3 to k_y, and the symmetric equilibrium loses stability at
+    V_pi = sqrt(k_y g^3 / (2 eps0 A))."""
+    e = data['electrodes'][1]
+    area = np.ptp(e['extent']['x']) * np.ptp(e['extent']['z'])
+    k0, _ = closed_forms.stiffness_and_inertia(data)
+    v_pi0 = math.sqrt(k0['y'] * BIAS_GAP ** 3 / (2 * epsilon_0 * area))
+    biases = [f * v_pi0 for f in (0.0, 0.5, 0.9, 1.02, 1.2)]
+    table = _sweep_table(tmp_path, ['beams.*.width=rel:-0.1,0.1',
+                                    'gyro.sense.dc_bias=' + ','.join(map(repr, biases))],
+                         ['f_sense_hz', 'f_drive_hz'])
+    seen = set()
+    for row in table.itertuples():
+        r, v = row[3], row[4]
+        wider = copy.deepcopy(data)
+        for b in wider['beams']:
+            b['width'] *= 1 + r
+        k, inertia = closed_forms.stiffness_and_inertia(wider)
+        v_pi = math.sqrt(k['y'] * BIAS_GAP ** 3 / (2 * epsilon_0 * area))
+        if v < 0.98 * v_pi:
+            assert row.status == 'ok', row.reason
+            f_y = math.sqrt(k['y'] / inertia['y']) / (2 * math.pi)
+            # 1e-3: k_y is exact for the mirror-symmetric pair of guided beams; the electrode
+            # force is integrated by quadrature over the plate.
+            assert row.f_sense_hz == pytest.approx(f_y * math.sqrt(1 - (v / v_pi) ** 2),
+                                                   rel=1e-3)
+        else:
+            assert v > 1.02 * v_pi
+            assert row.status == 'pull_in' and 'unstable' in row.reason
+            assert math.isnan(row.f_sense_hz)
+        seen.add(row.status)
+    assert seen == {'ok', 'pull_in'}
+
+
+def test_mdr_metric_is_the_noise_budget_of_the_changed_device(tmp_path, data):
+    """The sweep's noise metrics at beams.*.width = rel 0.05 equal noise_budget() of the
+    device file edited by hand."""
+    table = _sweep_table(tmp_path, ['beams.*.width=rel:0.05'],
+                         ['mdr_rad_s', 'arw_deg_rth', 'scale_factor'])
+    for b in data['beams']:
+        b['width'] = WIDTH * 1.05
+    nb = noise_budget(device_from_dict(data), 10.0)
+    row = table.iloc[0]
+    # 1e-12: WIDTH * (1 + 0.05) and WIDTH * 1.05 may differ in the last bit.
+    assert row['mdr_rad_s'] == pytest.approx(nb.mdr_rad_s, rel=1e-12)
+    assert row['arw_deg_rth'] == pytest.approx(nb.arw_deg_rth, rel=1e-12)
+    assert row['scale_factor'] == pytest.approx(nb.scale_factor, rel=1e-12)
+
+
+# --- running: failures, Dask vs serial, resume -------------------------------------------------
+
+def test_failure_rows(tmp_path):
+    table = _sweep_table(tmp_path, ['beams.*.width=rel:-1.5,0', 'gyro.sense.dc_bias=0,60'],
+                         MODE_METRICS)
+    assert list(table['status']) == ['invalid', 'invalid', 'ok', 'pull_in']
+    reason = table.loc[0, 'reason']
+    assert 'beams.0.width' in reason and '> 0' in reason and '[m]' in reason
+    assert table.loc[2, 'reason'] == '' and table.loc[2, 'f_sense_hz'] > 0
+    assert table.loc[[0, 1, 3], MODE_METRICS].isna().all().all()
+
+
+SMALL_MC = ['beams.*.width=rel:normal:0.01', 'environment.pressure=rel:uniform:0.5']
+
+
+def test_local_cluster_equals_serial(tmp_path):
+    sweep = prepare_sweep('midos_gyro', SMALL_MC, samples=12, seed=7,
+                          metrics=MODE_METRICS + ['mdr_rad_s'])
+    serial = run_sweep(sweep, tmp_path / 'serial.parquet', workers=0, progress=False)
+    dask = run_sweep(sweep, tmp_path / 'dask.parquet', workers=2, batch=2, progress=False)
+    assert dask.computed == 12 and not dask.lost
+    assert len(list((tmp_path / 'dask.parquet').glob('part-*.parquet'))) == 6
+    pd.testing.assert_frame_equal(serial.table, dask.table, check_exact=True)
+    assert (serial.table['status'] == 'ok').all()
+
+
+def _argv(out):
+    return ['sweep', '--param', SMALL_MC[0], '--param', SMALL_MC[1], '--samples', '60',
+            '--seed', '3', '--workers', '0', '--batch', '3', '--no-progress',
+            '--out', str(out)] + sum((['--metric', m] for m in MODE_METRICS), [])
+
+
+def test_killed_sweep_resumes_to_the_same_table(tmp_path, capsys):
+    killed = tmp_path / 'killed.parquet'
+    proc = subprocess.Popen([sys.executable, '-m', 'memsgyro_sim.cli', *_argv(killed)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 60
+        while len(list(killed.glob('part-*.parquet'))) < 4 and proc.poll() is None:
+            assert time.monotonic() < deadline
+            time.sleep(0.01)
+        proc.send_signal(signal.SIGKILL)
+    finally:
+        proc.wait(10)
+    assert proc.returncode == -signal.SIGKILL, 'the sweep finished before it was killed'
+    on_disk = len(read_table(killed))
+    assert 12 <= on_disk < 60
+    assert main(_argv(killed) + ['--json']) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert (summary['resumed'], summary['computed']) == (on_disk, 60 - on_disk)
+    assert main(_argv(tmp_path / 'whole.parquet')) == 0
+    pd.testing.assert_frame_equal(read_table(killed), read_table(tmp_path / 'whole.parquet'),
+                                  check_exact=True)
+    assert not list(killed.glob('.*'))           # no temporary file is left behind
+
+
+def test_resume_refuses_another_sweep(tmp_path, capsys):
+    out = tmp_path / 'a.parquet'
+    argv = ['sweep', '--param', 'gyro.sense.dc_bias=0,1', '--metric', 'f_sense_hz',
+            '--workers', '0', '--no-progress', '--out', str(out)]
+    assert main(argv) == 0
+    assert main(argv[:2] + ['gyro.sense.dc_bias=0,2'] + argv[3:]) == 2
+    err = capsys.readouterr().err
+    assert 'holds a different sweep' in err and 'params' in err
+    with pytest.raises(SweepStoreError, match='not a sweep dataset'):
+        read_manifest(tmp_path)
+
+
+def test_bad_input_runs_nothing(tmp_path, capsys):
+    out = tmp_path / 'x.parquet'
+    assert main(['sweep', '--param', 'beams.*.widht=rel:0,0.1', '--workers', '0',
+                 '--out', str(out)]) == 2
+    assert 'valid keys:' in capsys.readouterr().err
+    assert main(['sweep', '--param', 'beams.*.width=rel:normal:0.01', '--workers', '0',
+                 '--out', str(out)]) == 2
+    assert '--samples' in capsys.readouterr().err
+    assert main(['sweep', '--param', 'beams.*.width=rel:0,0.1', '--metric', 'mdr', '--workers',
+                 '0', '--out', str(out)]) == 2
+    assert 'mdr_rad_s' in capsys.readouterr().err
+    assert main(['sweep', '--param', 'beams.*.width=0,1', '--param', 'gyro.sense.dc_bias=0,1',
+                 '--param', 'environment.pressure=1,2', '--plot', str(tmp_path / 'p.png'),
+                 '--workers', '0', '--out', str(out)]) == 2
+    assert 'one or two varied grid parameters' in capsys.readouterr().err
+    assert not out.exists()
+
+
+# --- plots -------------------------------------------------------------------------------------
+
+def _nontrivial_png(path: Path):
+    import matplotlib.image as mpimg
+    img = mpimg.imread(path)
+    colours = np.unique((img[..., :3] * 255).astype(np.uint8).reshape(-1, 3), axis=0)
+    assert path.stat().st_size > 20_000 and img.shape[0] > 300 and len(colours) > 50
+
+
+@pytest.mark.parametrize('params, extra', [
+    (['beams.*.width=rel:-0.1:0.1:5'], []),
+    (['beams.*.width=rel:-0.1:0.1:3', 'gyro.sense.dc_bias=0,30,60'], []),
+    (['beams.*.width=rel:normal:0.02'], ['--samples', '30', '--threshold',
+                                         'mdr_rad_s<=0.005']),
+])
+def test_plots(tmp_path, capsys, params, extra):
+    png = tmp_path / 'plot.png'
+    argv = ['sweep', *sum((['--param', p] for p in params), []), *extra,
+            '--metric', 'mdr_rad_s', '--metric', 'split_hz', '--workers', '0', '--no-progress',
+            '--out', str(tmp_path / 'r.parquet'), '--plot', str(png), '--json']
+    assert main(argv) == 0
+    summary = json.loads(capsys.readouterr().out)
+    _nontrivial_png(png)
+    if extra:
+        table = pd.read_parquet(tmp_path / 'r.parquet')
+        passing = int(((table['status'] == 'ok') & (table['mdr_rad_s'] <= 0.005)).sum())
+        assert summary['yield']['pass'] == passing and summary['yield']['points'] == 30
+
+
+# --- time domain -----------------------------------------------------------------------------
+
+def test_time_domain_noise_matches_the_budget():
+    """White noise through the output filter: the density n = std / sqrt(ENBW) measured over
+    0.3 s at zero rate (half of duration 0.6 s) behind the 100 Hz filter (ENBW 103 Hz) rests
+    on about 2 ENBW T = 62 independent samples, a relative standard error of
+    1/sqrt(2 x 62) = 9 %; 30 % is over 3 of them."""
+    names = ['td_rate_noise_density_rad_s_rthz', 'rate_noise_density_rad_s_rthz',
+             'td_scale_factor_error']
+    row = evaluate(load_device('midos_gyro'), names, EvalOptions(duration_s=0.6), seed=1)
+    assert row['td_rate_noise_density_rad_s_rthz'] == pytest.approx(
+        row['rate_noise_density_rad_s_rthz'], rel=0.3)
+    # The demodulator divides by the linearised scale factor: a 1 rad/s step reads 1 rad/s
+    # to within the noise of the mean (n / sqrt(0.3 s) / 1 rad/s ~ 0.3 %) and 5 % of model
+    # error allowed.
+    assert abs(row['td_scale_factor_error']) < 0.05
