@@ -1,0 +1,371 @@
+"""The ``gyro_node``: a GyroSimulator on the ROS 2 graph, with MCAP recording of its runs.
+
+ROS wiring only; the physics is ``memsgyro_sim.sim.gyro.GyroSimulator``, the run
+bookkeeping (commands, messages, recording, health) ``memsgyro_sim.ros.run.GyroRun``.
+Topics, QoS, parameters, time modes, the timeout policy and the recording are documented
+in docs/ros-interface.md.  In short:
+
+- commands act from the next output sample after they are received;
+- ``realtime``: a steady-clock timer every ``chunk_duration`` advances the simulation to
+  the wall clock (at most 0.1 s per tick, so commands keep being served when it lags);
+  ``fast``: a zero-period timer advances ``chunk_duration`` per tick and publishes
+  ``/clock`` after each chunk; ``external``: each ``/clock`` message advances the simulation
+  to its time;
+- ``/diagnostics`` once per ``diagnostics_period`` of wall time.
+
+    ros2 run memsgyro_sim gyro_node --ros-args --params-file config/gyro_node.yaml
+"""
+
+import math
+import sys
+import time
+from typing import List, Optional
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import SetParametersResult
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock as ClockMsg
+
+from memsgyro_sim.ros.commands import ON_TIMEOUT
+from memsgyro_sim.ros.messages import (
+    clock_message, CLOCK_QOS, COMMAND_QOS, COMMAND_TOPICS, DIAGNOSTICS_QOS, DIAGNOSTICS_TOPIC,
+    ns_from_time, OUTPUT_QOS, OUTPUT_TOPICS)
+from memsgyro_sim.ros.parameters import (
+    check_choices, declare_parameters, parameter_values, ParameterError, ParameterSpec)
+from memsgyro_sim.ros.recording import RunRecording
+from memsgyro_sim.ros.run import GyroRun
+
+__all__ = ['GyroNode', 'SPECS', 'TIME_MODES', 'main']
+
+TIME_MODES = ('realtime', 'fast', 'external')
+DRIVE_MODE_CHOICES = ('', 'closed_loop', 'open_loop', 'direct')
+_BIG = 1.0e9
+_MAX_STEP_S = 0.1  # realtime catch-up and external mode: sim time per advance call, at most
+
+SPECS = (
+    ParameterSpec('device', 'midos_gyro', 'bundled device name or path to a device YAML',
+                  read_only=True),
+    ParameterSpec('seed', 0, 'random seed; the same seed and commands give bit-identical '
+                  'outputs', range=(0, 2 ** 63 - 1), read_only=True),
+    ParameterSpec('output_rate', 0.0, "output sample rate (0: the device file's)", 'Hz',
+                  (0.0, 1.0e5), read_only=True),
+    ParameterSpec('bandwidth', 0.0, "rate output bandwidth, below output_rate / 2 (0: the "
+                  "device file's)", 'Hz', (0.0, 5.0e4), read_only=True),
+    ParameterSpec('drive_mode', '', "drive mode (empty: the device file's)",
+                  choices=DRIVE_MODE_CHOICES, read_only=True),
+    ParameterSpec('noise', True, 'simulate the noise sources', read_only=True),
+    ParameterSpec('drive_voltage', math.nan, 'drive set-point: AGC supply limit (closed '
+                  'loop), AC amplitude (open loop) or electrode voltage (direct); .nan at '
+                  "start-up: the device file's", 'V'),
+    ParameterSpec('drive_bias', math.nan, "DC bias on the drive electrodes; .nan at start-up: "
+                  "the device file's", 'V'),
+    ParameterSpec('time_mode', 'realtime', 'realtime, fast (publishes /clock) or external '
+                  '(follows /clock)', choices=TIME_MODES, read_only=True),
+    ParameterSpec('chunk_duration', 0.01, 'sim time advanced per loop step (rounded to whole '
+                  'output periods)', 's', (1.0e-6, 10.0), read_only=True),
+    ParameterSpec('duration', 0.0, 'stop after this much sim time and exit (0: run until '
+                  'stopped)', 's', (0.0, _BIG), read_only=True),
+    ParameterSpec('wait_for_command', False, 'hold the simulation at t = 0 until the first '
+                  'command arrives (realtime and fast modes)', read_only=True),
+    ParameterSpec('gravity', [0.0, 0.0, -9.80665], 'gravitational acceleration in the sensor '
+                  'frame (specific force = frame acceleration - gravity)', 'm/s^2',
+                  (-1.0e3, 1.0e3)),
+    ParameterSpec('frame_id', 'imu_link', 'header.frame_id of the outputs (the sensor frame)'),
+    ParameterSpec('command_timeout', 1.0, 'frame commands older than this (sim time) are '
+                  'stale; 0: never', 's', (0.0, _BIG)),
+    ParameterSpec('on_timeout', 'hold', 'stale frame commands: hold the last ones, or zero '
+                  '(frame at rest)', choices=ON_TIMEOUT),
+    ParameterSpec('max_linear_acceleration', 1.0e5, 'frame accelerations beyond this '
+                  '(per component) are rejected', 'm/s^2', (0.0, _BIG)),
+    ParameterSpec('max_voltage', 1000.0, 'drive voltages and biases beyond this are rejected',
+                  'V', (0.0, 1.0e6)),
+    ParameterSpec('max_clock_jump', 1.0, 'external mode: a /clock step backwards or larger '
+                  'than this re-anchors sim time instead of integrating', 's', (0.0, _BIG),
+                  read_only=True),
+    ParameterSpec('lag_warn', 0.1, 'realtime mode: lag behind the wall clock that raises a '
+                  'warning', 's', (0.0, _BIG)),
+    ParameterSpec('diagnostics_period', 1.0, '/diagnostics period (wall time)', 's',
+                  (0.01, 3600.0), read_only=True),
+    ParameterSpec('record', '', 'MCAP file to record the run to (empty: off)', read_only=True),
+    ParameterSpec('record_overwrite', False, 'replace an existing record file (else: a '
+                  'recorder error, publishing continues)', read_only=True),
+)
+
+
+class GyroNode(Node):
+    """The simulator node.  ``done`` turns True once ``duration`` of sim time has run."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__('gyro_node', **kwargs)
+        self._run: Optional[GyroRun] = None
+        try:
+            self._setup()
+        except ParameterError:
+            self.destroy_node()
+            raise
+
+    def _setup(self) -> None:
+        self.add_on_set_parameters_callback(self._validate)
+        self.add_post_set_parameters_callback(self._apply)
+        p = self._p = declare_parameters(self, SPECS)
+        sim = self._make_simulator(p)
+        self._period = float(sim.output_period)
+        self._chunk = max(1, round(p['chunk_duration'] / self._period))
+        self._max_step = max(1, round(_MAX_STEP_S / self._period))
+        self.time_mode = p['time_mode']
+        self.done = False
+        self.received = 0
+        self.clock_reanchors = 0
+        self._wall_start: Optional[float] = None
+        self._started = not p['wait_for_command']
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+
+        self._pubs = {rel: self.create_publisher(cls, rel, OUTPUT_QOS)
+                      for rel, cls in OUTPUT_TOPICS.items()}
+        self._pubs[DIAGNOSTICS_TOPIC] = self.create_publisher(
+            DiagnosticArray, DIAGNOSTICS_TOPIC, DIAGNOSTICS_QOS)
+        self._clock_pub = None
+        if self.time_mode == 'fast':
+            self._clock_pub = self.create_publisher(ClockMsg, '/clock', CLOCK_QOS)
+        elif self.time_mode == 'external':
+            # Created before the command subscriptions: when a /clock message and a command
+            # are ready together, the executor runs the /clock callback first.
+            self.create_subscription(ClockMsg, '/clock', self._on_clock, CLOCK_QOS)
+        subs = {rel: self.create_subscription(cls, rel, self._command_callback(rel),
+                                              COMMAND_QOS)
+                for rel, cls in COMMAND_TOPICS.items()}
+        recording = None
+        if p['record']:
+            recording = self._open_recording(p, sim, subs)
+        self._run = GyroRun(
+            sim, frame_id=p['frame_id'], gravity=p['gravity'],
+            max_linear_acceleration=p['max_linear_acceleration'], max_voltage=p['max_voltage'],
+            command_timeout=p['command_timeout'], on_timeout=p['on_timeout'],
+            recording=recording)
+        for name in ('drive_voltage', 'drive_bias'):
+            if not math.isnan(p[name]):
+                self._set_point(name, p[name])
+        if self.time_mode != 'external':
+            self.create_timer(self._chunk * self._period if self.time_mode == 'realtime'
+                              else 0.0, self._step, clock=self._steady)
+        self.create_timer(p['diagnostics_period'], self.publish_diagnostics, clock=self._steady)
+        if self.time_mode == 'fast':
+            self._run.start(0)
+            self._clock_pub.publish(clock_message(0))
+        self.get_logger().info(
+            f'{p["device"]} ({sim.drive_mode}), {1.0 / self._period:g} Hz, rate axis '
+            f'{"xyz"[sim.rate_axis]}, time mode {self.time_mode}'
+            + (f', recording to {p["record"]}' if p['record'] else ''))
+
+    # --- construction ------------------------------------------------------------------------
+
+    def _make_simulator(self, p):
+        from memsgyro_sim.model.device import DeviceError
+        from memsgyro_sim.sim.gyro import GyroSimulator
+        try:
+            return GyroSimulator(p['device'], seed=p['seed'],
+                                 drive_mode=p['drive_mode'] or None,
+                                 output_rate=p['output_rate'] or None,
+                                 bandwidth=p['bandwidth'] or None, noise=p['noise'])
+        except DeviceError as exc:
+            raise ParameterError(f"parameter 'device' ({p['device']!r}): {exc}") from None
+        except ValueError as exc:
+            raise ParameterError('the parameters device, drive_mode, output_rate and '
+                                 f'bandwidth do not make a gyro: {exc}') from None
+
+    def _open_recording(self, p, sim, subs) -> RunRecording:
+        from memsgyro_sim.model.device import device_yaml_text
+        names = {rel: pub.topic_name for rel, pub in self._pubs.items()}
+        names.update({rel: sub.topic_name for rel, sub in subs.items()})
+        recording = RunRecording(
+            p['record'], names, source='gyro_node', node_name=self.get_name(), sim=sim,
+            device_name=p['device'], device_yaml=device_yaml_text(p['device']),
+            seed=p['seed'], parameters=parameter_values(self, SPECS), start_time_ns=None,
+            overwrite=p['record_overwrite'])
+        if recording.error:
+            self.get_logger().error(f'recording failed: {recording.error}; publishing '
+                                    'continues')
+        return recording
+
+    # --- parameters --------------------------------------------------------------------------
+
+    def _validate(self, params: List[Parameter]) -> SetParametersResult:
+        reason = check_choices(SPECS, params)
+        for param in params:
+            if reason:
+                break
+            if param.name == 'gravity' and (len(param.value) != 3 or not all(
+                    math.isfinite(g) for g in param.value)):
+                reason = ("parameter 'gravity' must be a list of 3 finite doubles [m/s^2]; "
+                          f'got {list(param.value)!r}')
+            elif param.name == 'frame_id' and not param.value:
+                reason = "parameter 'frame_id' must be a non-empty string"
+            elif param.name in ('drive_voltage', 'drive_bias') and self._run is not None:
+                reason = self._set_point_problem(param.name, param.value)
+        return SetParametersResult(successful=reason is None, reason=reason or '')
+
+    def _apply(self, params: List[Parameter]) -> None:
+        run = self._run
+        if run is None:
+            return
+        for param in params:
+            name, value = param.name, param.value
+            if name == 'gravity':
+                run.gate.gravity = list(value)
+            elif name == 'frame_id':
+                run.out.frame_id = value
+            elif name == 'command_timeout':
+                run.gate.timeout = value
+            elif name == 'on_timeout':
+                run.gate.on_timeout = value
+            elif name in ('max_linear_acceleration', 'max_voltage'):
+                setattr(run.gate, name, value)
+            elif name == 'lag_warn':
+                self._p['lag_warn'] = value
+            elif name in ('drive_voltage', 'drive_bias'):
+                self._set_point(name, value)
+
+    def _set_point_problem(self, name: str, value: float) -> Optional[str]:
+        low, high = self._run.gate.voltage_range(name)
+        if low <= value <= high:
+            return None
+        return (f'parameter {name!r} must be a double in [{low!r}, {high!r}] [V] '
+                f'(max_voltage, drive mode {self._run.sim.drive_mode}); got {value!r}')
+
+    def _set_point(self, name: str, value: float) -> None:
+        """Apply a drive set-point parameter (validated: at run time by _validate)."""
+        problem = self._set_point_problem(name, value)
+        if problem is not None:
+            raise ParameterError(problem)
+        gate = self._run.gate
+        command = (gate.drive_voltage_command if name == 'drive_voltage'
+                   else gate.drive_bias_command)
+        command(value, topic=f'parameter {name}')
+
+    # --- commands ----------------------------------------------------------------------------
+
+    def _command_callback(self, rel: str):
+        def callback(msg) -> None:
+            self.received += 1
+            reason = self._run.command(rel, msg)
+            if reason is not None:
+                self.get_logger().warning(f'{rel}: command rejected ({reason})',
+                                          throttle_duration_sec=1.0)
+            self._started = True
+        return callback
+
+    # --- time --------------------------------------------------------------------------------
+
+    def _step(self) -> None:
+        """Timer callback of the realtime and fast modes."""
+        if self.done or not self._started:
+            return
+        if self.time_mode == 'fast':
+            self._advance(self._chunk)
+            return
+        now = self._steady.now().nanoseconds * 1e-9
+        if self._wall_start is None:
+            self._wall_start = now
+            self._run.start(time.time_ns())
+        behind = int(math.floor((now - self._wall_start - self._run.sim.t) / self._period
+                                + 1e-9))
+        if behind > 0:
+            self._advance(min(behind, self._max_step))
+
+    def _on_clock(self, msg: ClockMsg) -> None:
+        """External mode: integrate up to the received /clock time."""
+        self.received += 1
+        t_ns = ns_from_time(msg.clock)
+        run = self._run
+        if run.start_ns is None:
+            run.start(t_ns)
+            self.get_logger().info(f'sim time 0 = /clock {t_ns * 1e-9:.9f} s')
+            return
+        target = (t_ns - run.start_ns) * 1e-9
+        steps = int(math.floor((target - run.sim.t) / self._period + 1e-6))
+        if target < run.sim.t - 0.5 * self._period or (
+                steps * self._period > self._p['max_clock_jump']):
+            self.clock_reanchors += 1
+            run.rebase(t_ns - round(run.sim.t * 1e9))
+            self.get_logger().warning(f'/clock jumped to {t_ns * 1e-9:.9f} s; sim time '
+                                      're-anchored', throttle_duration_sec=1.0)
+            return
+        while steps > 0 and not self.done:
+            n = min(steps, self._max_step)
+            self._advance(n)
+            steps -= n
+
+    def _advance(self, n: int) -> None:
+        duration = self._p['duration']
+        if duration > 0:
+            n = min(n, int(round((duration - self._run.sim.t) / self._period)))
+            if n <= 0:
+                self.done = True
+                return
+        run = self._run
+        pulled, bad = run.pulled_in, run.non_finite
+        if self._clock_pub is not None:
+            # /clock first: consumers on sim time never get a message stamped ahead of it.
+            self._clock_pub.publish(clock_message(
+                run.now_ns() + round(n * self._period * 1e9)))
+        run.advance(n, self._publish)
+        if run.non_finite > bad:
+            self.get_logger().error(f'{run.non_finite - bad} non-finite output samples not '
+                                    'published', throttle_duration_sec=1.0)
+        if run.pulled_in and not pulled:
+            self.get_logger().error('pull-in: the proof mass touches an electrode; its state '
+                                    'is held')
+        elif pulled and not run.pulled_in:
+            self.get_logger().info('pull-in released')
+        if duration > 0 and run.sim.t >= duration - 0.5 * self._period:
+            self.done = True
+
+    def _publish(self, topic: str, data) -> None:
+        self._pubs[topic].publish(data)
+
+    # --- diagnostics and shutdown --------------------------------------------------------------
+
+    def publish_diagnostics(self) -> DiagnosticArray:
+        run = self._run
+        lag = 0.0
+        if self.time_mode == 'realtime' and self._wall_start is not None:
+            lag = max(0.0, self._steady.now().nanoseconds * 1e-9 - self._wall_start
+                      - run.sim.t)
+        health = run.health(self.get_name(), str(self._p['device']), self.time_mode, lag=lag,
+                            lag_warn=self._p['lag_warn'], clock_reanchors=self.clock_reanchors)
+        return run.diagnostics(health, self._publish)
+
+    @property
+    def run(self) -> GyroRun:
+        return self._run
+
+    def close(self) -> None:
+        """Finish the MCAP file (idempotent)."""
+        if self._run is not None:
+            self._run.close()
+
+
+def main(args=None) -> int:
+    """Entry point of ``ros2 run memsgyro_sim gyro_node``."""
+    rclpy.init(args=args)
+    try:
+        node = GyroNode()
+    except ParameterError as exc:
+        print(f'gyro_node: error: {exc}', file=sys.stderr, flush=True)
+        rclpy.try_shutdown()
+        return 2
+    try:
+        while rclpy.ok() and not node.done:
+            rclpy.spin_once(node, timeout_sec=0.1)
+        node.publish_diagnostics()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.close()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0

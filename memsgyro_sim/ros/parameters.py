@@ -1,0 +1,160 @@
+"""Declaring node parameters with descriptors and ranges, and clear errors for bad values.
+
+A node lists its parameters as ``ParameterSpec`` entries (name, default, unit, range or
+choices, read-only flag).  ``declare_parameters`` declares them all with a
+``ParameterDescriptor`` that carries the description, the unit and the range, so
+``ros2 param describe`` shows them, and turns rclpy's start-up exceptions (a value out of
+range, or an integer given for a double, which rclpy refuses at declare time) into one
+``ParameterError`` naming the parameter and its allowed values.  ``check_choices`` is the
+part of validation a descriptor cannot express (a string from a fixed list), for use in a
+node's set-parameters callback, at start-up and at run time alike.
+"""
+
+from dataclasses import dataclass
+from typing import Any, Dict, Iterable, Optional, Sequence, Tuple
+
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.exceptions import (
+    InvalidParameterTypeException, InvalidParameterValueException, ParameterException)
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+import yaml
+
+__all__ = ['ParameterError', 'ParameterSpec', 'check_choices', 'declare_parameters',
+           'parameter_values', 'parameters_yaml']
+
+
+class ParameterError(ValueError):
+    """A parameter value that the node cannot start with (named, with its allowed values)."""
+
+
+@dataclass(frozen=True)
+class ParameterSpec:
+    """One node parameter: its default (which fixes its type), meaning, unit and limits."""
+
+    name: str
+    default: Any
+    description: str
+    unit: str = ''
+    range: Optional[Tuple[float, float]] = None
+    """Inclusive (low, high) for a double or an integer (or for each element of an array)."""
+    choices: Optional[Sequence[str]] = None
+    """Allowed values of a string parameter."""
+    read_only: bool = False
+
+    def allowed(self) -> str:
+        """Human-readable allowed values, e.g. 'a double in [0.0, 1e+05] Hz'."""
+        kind = _KIND[type(self.default[0] if _is_array(self.default) else self.default)]
+        if _is_array(self.default):
+            kind = f'a list of {len(self.default)} {kind}s'
+        else:
+            kind = f'a{"n" if kind[0] in "aeiou" else ""} {kind}'
+        text = kind
+        if self.range is not None:
+            text += f' in [{self.range[0]!r}, {self.range[1]!r}]'
+        if self.choices is not None:
+            text += ', one of ' + ', '.join(repr(c) for c in self.choices)
+        if self.unit:
+            text += f' [{self.unit}]'
+        return text
+
+    def descriptor(self) -> ParameterDescriptor:
+        description = self.description + (f' [{self.unit}]' if self.unit else '')
+        desc = ParameterDescriptor(description=description, read_only=self.read_only)
+        if self.choices is not None:
+            desc.additional_constraints = 'one of: ' + ', '.join(self.choices)
+        if self.range is not None:
+            scalar = self.default[0] if _is_array(self.default) else self.default
+            if isinstance(scalar, float):
+                desc.floating_point_range = [FloatingPointRange(
+                    from_value=float(self.range[0]), to_value=float(self.range[1]), step=0.0)]
+            else:
+                desc.integer_range = [IntegerRange(
+                    from_value=int(self.range[0]), to_value=int(self.range[1]), step=0)]
+        return desc
+
+
+_KIND = {bool: 'bool', int: 'integer', float: 'double', str: 'string'}
+
+
+def _is_array(value: Any) -> bool:
+    return isinstance(value, (list, tuple))
+
+
+def _describe_value(value: Any) -> str:
+    """'integer 1000' / 'double 7.0' / 'string "x"' for a message."""
+    if _is_array(value):
+        kinds = sorted({_KIND.get(type(v), type(v).__name__) for v in value})
+        return f'list of {"/".join(kinds) or "nothing"} {list(value)!r}'
+    return f'{_KIND.get(type(value), type(value).__name__)} {value!r}'
+
+
+def check_choices(specs: Iterable[ParameterSpec], parameters: Iterable[Parameter]
+                  ) -> Optional[str]:
+    """Reason string if a string parameter is not one of its choices, else None."""
+    by_name = {s.name: s for s in specs}
+    for param in parameters:
+        spec = by_name.get(param.name)
+        if spec is not None and spec.choices is not None and param.value not in spec.choices:
+            return (f'parameter {param.name!r} must be {spec.allowed()}; '
+                    f'got {param.value!r}')
+    return None
+
+
+def declare_parameters(node: Node, specs: Sequence[ParameterSpec]) -> Dict[str, Any]:
+    """Declare every spec on ``node``; return ``{name: value}`` (overrides applied).
+
+    Raises ``ParameterError`` naming the first bad parameter and its allowed values when a
+    value given with ``-p`` or ``--params-file`` has the wrong type (e.g. ``1000`` for a
+    double), is out of range or is refused by a set-parameters callback already registered.
+    """
+    # rclpy keeps the -p / --params-file values here and has no public accessor; they are
+    # only read to say what was given.
+    overrides = getattr(node, '_parameter_overrides', {})
+    values: Dict[str, Any] = {}
+    for spec in specs:
+        try:
+            param = node.declare_parameter(spec.name, spec.default, spec.descriptor())
+        except InvalidParameterTypeException:
+            given = overrides.get(spec.name)
+            got = _describe_value(given.value) if given is not None else 'a value of another type'
+            hint = ''
+            if given is not None and isinstance(spec.default, float) and isinstance(
+                    given.value, int):
+                hint = f' (write {float(given.value)!r})'
+            raise ParameterError(f'parameter {spec.name!r} must be {spec.allowed()}; got '
+                                 f'{got}{hint}') from None
+        except (InvalidParameterValueException, ParameterException) as exc:
+            reason = _reason(exc)
+            if reason.startswith('parameter '):  # a set-parameters callback's own message
+                raise ParameterError(reason) from None
+            given = overrides.get(spec.name)
+            got = _describe_value(given.value) if given is not None else 'another value'
+            raise ParameterError(f'parameter {spec.name!r} must be {spec.allowed()}; got '
+                                 f'{got}') from None
+        values[spec.name] = param.value
+    return values
+
+
+def _reason(exc: Exception) -> str:
+    """The reason inside rclpy's 'Invalid parameter value (v) ... Reason: <reason>: <name>'."""
+    text = str(exc)
+    if 'Reason: ' in text:
+        text = text.split('Reason: ', 1)[1]
+    return text.rsplit(':', 1)[0] if ':' in text else text
+
+
+def parameters_yaml(node_name: str, values: Dict[str, Any]) -> str:
+    """A ``--params-file`` YAML that sets ``values`` on node ``node_name`` (any namespace)."""
+    plain = {k: (list(v) if _is_array(v) else v) for k, v in values.items()}
+    return yaml.safe_dump({f'/**/{node_name}': {'ros__parameters': plain}},
+                          sort_keys=False, default_flow_style=None)
+
+
+def parameter_values(node: Node, specs: Sequence[ParameterSpec]) -> Dict[str, Any]:
+    """Current ``{name: value}`` of ``specs`` on ``node`` (arrays as lists)."""
+    out: Dict[str, Any] = {}
+    for spec in specs:
+        value = node.get_parameter(spec.name).value
+        out[spec.name] = list(value) if _is_array(value) or hasattr(value, 'tolist') else value
+    return out

@@ -1,0 +1,357 @@
+"""In-process tests of gyro_node: wiring, stamps, conventions, time modes, parameters, rejections.
+
+The node runs the real GyroSimulator on midos_gyro (rate axis x, 1000 Hz output, closed-loop
+drive with a 5 V supply limit and a 5 V bias in its device file).  A probe node in the same
+executor publishes the commands and, in ``external`` time mode, the ``/clock`` that drives
+the simulation in lock-step (tests/ros_helpers.py).  Expected values come from the device
+file, REP 145 / sensor_msgs comments, the GyroSimulator contract (its ``rate_variance``,
+``max_frame_rate``, ``commands``) and closed forms written here, never from the ROS layer.
+"""
+
+import math
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import PoseStamped, Vector3Stamped
+import numpy as np
+import pytest
+from rclpy.parameter import Parameter
+from rclpy.qos import qos_profile_sensor_data
+from ros_helpers import Probe, ros_context
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import Float64
+import yaml
+
+from memsgyro_sim.config_files import config_dir
+from memsgyro_sim.model.kinematics import rotation_matrix
+from memsgyro_sim.ros.gyro_node import GyroNode, SPECS
+from memsgyro_sim.ros.parameters import ParameterError
+
+T0 = 5_000_000_000       # ns: the /clock at which the external-mode runs start
+MS = 1_000_000           # ns: the output period of midos_gyro (output_rate 1000 Hz)
+DOF = ['theta1', 'theta2', 'theta3', 'x', 'y', 'z']
+OUTPUTS = {'imu/data_raw': Imu, 'rate': Vector3Stamped, 'quadrature': Vector3Stamped,
+           'truth/angular_velocity': Vector3Stamped, 'proof_mass/state': JointState,
+           'proof_mass/pose': PoseStamped, 'drive/state': JointState}
+
+
+@pytest.fixture
+def ctx():
+    with ros_context() as c:
+        yield c
+
+
+def make_node(ctx, **params):
+    return GyroNode(context=ctx, parameter_overrides=[
+        Parameter(k, value=v) for k, v in params.items()])
+
+
+def vec(x, y=0.0, z=0.0):
+    m = Vector3Stamped()
+    m.vector.x, m.vector.y, m.vector.z = float(x), float(y), float(z)
+    return m
+
+
+def status(arr, name):
+    (s,) = [s for s in arr.status if s.name.endswith(': ' + name)]
+    return s, {kv.key: kv.value for kv in s.values}
+
+
+def quat_to_matrix(x, y, z, w):
+    """Rotation matrix of the unit quaternion (x, y, z, w): the Euler-Rodrigues formula."""
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def stamp_ns(msg):
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+# --------------------------------------------------------------------------------- wiring
+
+def test_outputs_stamps_and_rep145_conventions(ctx):
+    node = make_node(ctx, time_mode='external')
+    probe = Probe(ctx, node)
+    for topic, cls in OUTPUTS.items():
+        probe.subscribe(topic, cls)
+    probe.probe.create_subscription(Imu, 'imu/data_raw', probe.got['best_effort'].append,
+                                    qos_profile_sensor_data)
+    sim = node.run.sim
+    probe.clock(T0)                       # sim time 0 = T0
+    probe.send('frame/angular_velocity', vec(0.5))
+    probe.clock(T0 + 20 * MS)
+    n = 20
+    for topic in OUTPUTS:
+        msgs = probe.wait_for(topic, n)
+        assert [stamp_ns(m) for m in msgs] == [T0 + k * MS for k in range(1, n + 1)], topic
+        assert {m.header.frame_id for m in msgs} == {'imu_link'}, topic
+    # A sensor-data (best-effort, depth 5) subscriber connects to the reliable publisher; it
+    # keeps the newest 5 of the 20-sample burst.
+    assert {stamp_ns(m) for m in probe.wait_for('best_effort', 1)} <= {
+        T0 + k * MS for k in range(1, n + 1)}
+
+    imu, rate, quad = (probe.got[t] for t in ('imu/data_raw', 'rate', 'quadrature'))
+    # REP 145: unreported fields have covariance[0] = -1; the sensitive axis (x) carries the
+    # noise variance; the unmeasured axes have the variance of the largest accepted rate.
+    big = sim.max_frame_rate ** 2
+    for m in imu:
+        assert m.orientation_covariance[0] == -1.0
+        assert m.linear_acceleration_covariance[0] == -1.0
+        assert list(m.angular_velocity_covariance) == [
+            sim.rate_variance, 0, 0, 0, big, 0, 0, 0, big]
+        assert (m.angular_velocity.y, m.angular_velocity.z) == (0.0, 0.0)
+    assert sim.rate_variance > 0 and big >= 100.0
+    assert [m.angular_velocity.x for m in imu] == [m.vector.x for m in rate]
+    assert all(math.isnan(m.vector.y) and math.isnan(m.vector.z) for m in rate + quad)
+    assert all(math.isfinite(m.vector.x) for m in rate + quad)
+    assert np.std([m.vector.x for m in rate]) > 0, 'noise is on by default'
+
+    # The applied rate follows the command through a critically damped filter with a 1 ms
+    # time constant: after 20 ms the residue is (1 + 20) e^-20 = 4e-8 of the step.
+    truth = probe.got['truth/angular_velocity']
+    assert truth[-1].vector.x == pytest.approx(0.5, abs=1e-6)
+    assert (truth[-1].vector.y, truth[-1].vector.z) == (0.0, 0.0)
+
+    states, poses = probe.got['proof_mass/state'], probe.got['proof_mass/pose']
+    for state, pose in zip(states, poses):
+        assert list(state.name) == DOF
+        assert len(state.position) == len(state.velocity) == len(state.effort) == 6
+        p = pose.pose.position
+        assert [p.x, p.y, p.z] == list(state.position[3:])
+        q = pose.pose.orientation
+        assert np.allclose(quat_to_matrix(q.x, q.y, q.z, q.w),
+                           rotation_matrix(np.array(state.position[:3])), atol=1e-12)
+    # The drive vibrates (z, the drive coordinate of midos_gyro, moves by ~1 um).
+    z = [s.position[5] for s in states]
+    assert 1e-7 < np.ptp(z) < 1e-5
+    for d in probe.got['drive/state']:
+        assert list(d.name) == ['amplitude', 'frequency', 'agc_voltage', 'locked']
+        assert d.position[3] in (0.0, 1.0)
+        assert 1e3 < d.position[1] < 3e3     # Hz: midos drive mode z at 1.992 kHz
+    probe.close()
+    node.destroy_node()
+
+
+def test_fast_mode_waits_for_a_command_then_runs_publishing_clock(ctx):
+    node = make_node(ctx, time_mode='fast', wait_for_command=True, duration=0.03)
+    probe = Probe(ctx, node)
+    probe.subscribe('/clock', Clock)
+    probe.subscribe('imu/data_raw', Imu)
+    end = time.monotonic() + 0.3
+    probe.spin_until(lambda: time.monotonic() > end, what='0.3 s')
+    assert node.run.samples == 0, 'wait_for_command holds the simulation at t = 0'
+    probe.send('drive/bias', Float64(data=5.0))
+    probe.spin_until(lambda: node.done, what='the 0.03 s run')
+    imu = probe.wait_for('imu/data_raw', 30)
+    clocks = [m.clock.sec * 10 ** 9 + m.clock.nanosec for m in probe.got['/clock']]
+    # /clock: sim time 0 = 0 ns, then the end of each 10 ms chunk (chunk_duration), and it
+    # is published before the chunk's messages.
+    assert clocks[-1] == 30 * MS and clocks == sorted(clocks)
+    assert set(clocks) <= {0, 10 * MS, 20 * MS, 30 * MS}
+    assert [stamp_ns(m) for m in imu] == [k * MS for k in range(1, 31)]
+    probe.close()
+    node.destroy_node()
+
+
+def test_realtime_mode_stamps_with_the_wall_clock_and_reports_lag(ctx):
+    before = time.time_ns()
+    node = make_node(ctx, lag_warn=0.0)
+    probe = Probe(ctx, node)
+    probe.subscribe('imu/data_raw', Imu)
+    imu = probe.wait_for('imu/data_raw', 5)
+    after = time.time_ns()
+    start = stamp_ns(imu[0]) - MS
+    assert before <= start <= after
+    assert [stamp_ns(m) - start for m in imu[:5]] == [k * MS for k in range(1, 6)]
+    end = time.monotonic() + 0.5
+    probe.spin_until(lambda: time.monotonic() > end, what='0.5 s')
+    arr = node.publish_diagnostics()
+    sim_status, values = status(arr, 'simulation')
+    # lag_warn = 0: any lag behind the wall clock warns; the simulator is slower than
+    # real time on these machines and the first tick starts the clock, so there is lag.
+    assert float(values['lag [s]']) > 0
+    assert sim_status.level == DiagnosticStatus.WARN
+    assert values['time mode'] == 'realtime'
+    probe.close()
+    node.destroy_node()
+
+
+# ----------------------------------------------------------------------------- parameters
+
+@pytest.mark.parametrize('params, words', [
+    ({'output_rate': 1000}, ["'output_rate'", 'double in [0.0, 100000.0]', 'integer 1000',
+                             'write 1000.0']),
+    ({'command_timeout': -1.0}, ["'command_timeout'", 'in [0.0, 1000000000.0]', '-1.0']),
+    ({'time_mode': 'sometimes'}, ["'time_mode'", "'realtime', 'fast', 'external'",
+                                  'sometimes']),
+    ({'seed': -3}, ["'seed'", 'integer in [0,', '-3']),
+    ({'gravity': [0.0, -9.8]}, ["'gravity'", '3 finite doubles']),
+    ({'device': 'no_such_device'}, ["'device'", 'no_such_device', 'midos_gyro']),
+    ({'bandwidth': 600.0}, ['bandwidth', 'output_rate/2']),
+    ({'drive_voltage': -1.0}, ["'drive_voltage'", '[0.0, 1000.0]', '-1.0']),
+])
+def test_bad_start_up_parameters_name_the_parameter_and_range(ctx, params, words):
+    with pytest.raises(ParameterError) as err:
+        make_node(ctx, **params)
+    for word in words:
+        assert word in str(err.value), (word, str(err.value))
+
+
+def test_params_file_loads_and_lists_the_defaults(ctx):
+    path = config_dir() / 'gyro_node.yaml'
+    node = GyroNode(context=ctx, cli_args=['--ros-args', '--params-file', str(path)])
+    listed = yaml.safe_load(path.read_text())['/**/gyro_node']['ros__parameters']
+    assert set(listed) == {s.name for s in SPECS}
+    for spec in SPECS:
+        value = node.get_parameter(spec.name).value
+        value = list(value) if isinstance(spec.default, list) else value
+        if isinstance(spec.default, float) and math.isnan(spec.default):
+            assert math.isnan(value) and math.isnan(listed[spec.name]), spec.name
+        else:
+            assert value == spec.default == listed[spec.name], spec.name
+    node.destroy_node()
+
+
+def test_runtime_parameter_changes_are_validated(ctx):
+    node = make_node(ctx, time_mode='external')
+    probe = Probe(ctx, node)
+    probe.subscribe('imu/data_raw', Imu)
+    sim = node.run.sim
+    before = sim.commands
+    assert before['drive_voltage'] == 5.0 and before['drive_bias'] == 5.0  # device file
+
+    def rejected(**kw):
+        (result,) = node.set_parameters([Parameter(k, value=v) for k, v in kw.items()])
+        assert not result.successful, kw
+        return result.reason
+
+    assert 'read-only' in rejected(output_rate=2000.0)
+    assert 'read-only' in rejected(record='/tmp/x.mcap')
+    assert 'INTEGER' in rejected(command_timeout=2)
+    assert 'out of range' in rejected(command_timeout=-1.0)
+    assert "'hold', 'zero'" in rejected(on_timeout='never')
+    assert 'gravity' in rejected(gravity=[0.0, 0.0])
+    assert '[0.0, 1000.0]' in rejected(drive_voltage=-1.0)     # an amplitude in closed loop
+    assert 'drive_voltage' in rejected(drive_voltage=float('nan'))
+    assert sim.commands['drive_voltage'] == 5.0, 'rejected changes leave the simulation alone'
+    assert node.get_parameter('command_timeout').value == 1.0
+
+    ok = node.set_parameters([Parameter('drive_voltage', value=3.0),
+                              Parameter('gravity', value=[0.0, 0.0, -1.0]),
+                              Parameter('frame_id', value='gyro0')])
+    assert all(r.successful for r in ok)
+    assert sim.commands['drive_voltage'] == 3.0
+    # specific force = frame acceleration (0, at rest) - gravity
+    assert list(sim.commands['specific_force']) == [0.0, 0.0, 1.0]
+    probe.clock(T0)
+    probe.clock(T0 + 2 * MS)
+    assert {m.header.frame_id for m in probe.wait_for('imu/data_raw', 2)} == {'gyro0'}
+    probe.close()
+    node.destroy_node()
+
+
+# ------------------------------------------------------------------------- bad commands
+
+def test_non_finite_and_absurd_commands_are_rejected_and_counted(ctx):
+    node = make_node(ctx, time_mode='external')
+    probe = Probe(ctx, node)
+    probe.subscribe('imu/data_raw', Imu)
+    sim = node.run.sim
+    probe.clock(T0)
+    probe.send('frame/angular_velocity', vec(0.5))
+    probe.send('frame/angular_velocity', vec(float('nan')))
+    probe.send('frame/angular_velocity', vec(0.0, float('inf')))
+    probe.send('frame/angular_velocity', vec(0.0, 0.0, 10.01 * sim.full_scale))
+    probe.send('frame/linear_acceleration', vec(0.0, 0.0, 2.0e5))
+    bad_imu = Imu()
+    bad_imu.angular_velocity.x = 1.0
+    bad_imu.linear_acceleration.z = float('nan')
+    probe.send('frame/imu', bad_imu)
+    probe.send('drive/voltage', Float64(data=float('nan')))
+    probe.send('drive/voltage', Float64(data=1.0e4))
+    probe.send('drive/bias', Float64(data=float('-inf')))
+    cmd = sim.commands
+    assert list(cmd['frame_rate']) == [0.5, 0.0, 0.0], 'the last valid frame rate holds'
+    assert list(cmd['specific_force']) == [0.0, 0.0, 9.80665], 'at rest: f = -g'
+    assert (cmd['drive_voltage'], cmd['drive_bias']) == (5.0, 5.0)
+    rejected = node.run.gate.rejected
+    assert rejected == {('frame/angular_velocity', 'non_finite'): 2,
+                        ('frame/angular_velocity', 'out_of_range'): 1,
+                        ('frame/linear_acceleration', 'out_of_range'): 1,
+                        ('frame/imu', 'non_finite'): 1,
+                        ('drive/voltage', 'non_finite'): 1,
+                        ('drive/voltage', 'out_of_range'): 1,
+                        ('drive/bias', 'non_finite'): 1}
+
+    # An IMU whose angular velocity is marked unreported (REP 145) drives only the force.
+    imu = Imu()
+    imu.angular_velocity.x = 3.0
+    imu.angular_velocity_covariance[0] = -1.0
+    imu.linear_acceleration.z = 4.0
+    probe.send('frame/imu', imu)
+    assert list(sim.commands['frame_rate']) == [0.5, 0.0, 0.0]
+    assert list(sim.commands['specific_force']) == [0.0, 0.0, 4.0]
+
+    probe.clock(T0 + 10 * MS)
+    assert all(math.isfinite(m.angular_velocity.x) for m in probe.wait_for('imu/data_raw', 10))
+    arr = node.publish_diagnostics()
+    cmd_status, values = status(arr, 'commands')
+    assert cmd_status.level == DiagnosticStatus.WARN
+    assert '8 commands rejected' in cmd_status.message
+    assert values['frame/angular_velocity non_finite'] == '2'
+    assert values['frame/imu accepted'] == '1'
+    again, _ = status(node.publish_diagnostics(), 'commands')
+    assert again.level == DiagnosticStatus.OK, 'the warning is for new rejections'
+    probe.close()
+    node.destroy_node()
+
+
+@pytest.mark.parametrize('policy, expected', [('zero', [0.0, 0.0, 0.0]),
+                                              ('hold', [0.5, 0.0, 0.0])])
+def test_command_timeout_policy(ctx, policy, expected):
+    node = make_node(ctx, time_mode='external', command_timeout=0.005, on_timeout=policy)
+    probe = Probe(ctx, node)
+    sim = node.run.sim
+    probe.clock(T0)
+    probe.send('frame/angular_velocity', vec(0.5))
+    probe.send('frame/linear_acceleration', vec(1.0))
+    probe.clock(T0 + 3 * MS)
+    assert not node.run.gate.stale
+    probe.clock(T0 + 10 * MS)           # 10 ms > 5 ms without a frame command
+    assert node.run.gate.stale
+    assert list(sim.commands['frame_rate']) == expected
+    force = [0.0, 0.0, 9.80665] if policy == 'zero' else [1.0, 0.0, 9.80665]
+    assert list(sim.commands['specific_force']) == force
+    cmd_status, _ = status(node.publish_diagnostics(), 'commands')
+    assert cmd_status.level == DiagnosticStatus.WARN and 'stale' in cmd_status.message
+    probe.send('frame/angular_velocity', vec(0.25))
+    assert not node.run.gate.stale
+    assert list(sim.commands['frame_rate']) == [0.25, 0.0, 0.0]
+    probe.close()
+    node.destroy_node()
+
+
+def test_voltage_past_pull_in_gives_a_diagnostic_and_finite_outputs(ctx):
+    # midos_gyro's drive electrode pulls in statically at 18.7 V (device file comment); in
+    # direct mode the drive voltage is the electrode voltage itself.
+    node = make_node(ctx, time_mode='external', drive_mode='direct')
+    probe = Probe(ctx, node)
+    probe.subscribe('imu/data_raw', Imu)
+    probe.subscribe('/diagnostics', DiagnosticArray)
+    probe.clock(T0)
+    probe.send('drive/voltage', Float64(data=25.0))
+    probe.clock(T0 + 10 * MS)
+    assert node.run.pulled_in
+    probe.send('drive/voltage', Float64(data=0.0))
+    probe.clock(T0 + 20 * MS)
+    imu = probe.wait_for('imu/data_raw', 20)
+    assert all(math.isfinite(m.angular_velocity.x) for m in imu), 'outputs keep coming'
+    pull, values = status(node.publish_diagnostics(), 'pull-in')
+    assert pull.level == DiagnosticStatus.ERROR and 'contact' in pull.message
+    assert values['pulled in'] == 'True' and values['pull-in events'] == '1'
+    probe.wait_for('/diagnostics', 1)
+    probe.close()
+    node.destroy_node()
