@@ -229,24 +229,32 @@ def test_failure_rows(tmp_path):
 SMALL_MC = ['beams.*.width=rel:normal:0.01', 'environment.pressure=rel:uniform:0.5']
 
 
-def test_local_cluster_equals_serial(tmp_path):
+def test_cluster_equals_serial(tmp_path):
+    """An existing cluster named by its scheduler address (--scheduler); the local cluster
+    that --workers N starts is used by the resume test below."""
+    from dask.distributed import LocalCluster
     sweep = prepare_sweep('midos_gyro', SMALL_MC, samples=12, seed=7,
                           metrics=MODE_METRICS + ['mdr_rad_s'])
     serial = run_sweep(sweep, tmp_path / 'serial.parquet', workers=0, progress=False)
-    dask = run_sweep(sweep, tmp_path / 'dask.parquet', workers=2, batch=2, progress=False)
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host='127.0.0.1',
+                      dashboard_address=None) as cluster:
+        dask = run_sweep(sweep, tmp_path / 'dask.parquet', scheduler=cluster.scheduler_address,
+                         batch=2, progress=False)
     assert dask.computed == 12 and not dask.lost
     assert len(list((tmp_path / 'dask.parquet').glob('part-*.parquet'))) == 6
     pd.testing.assert_frame_equal(serial.table, dask.table, check_exact=True)
     assert (serial.table['status'] == 'ok').all()
 
 
-def _argv(out):
+def _argv(out, workers=0):
     return ['sweep', '--param', SMALL_MC[0], '--param', SMALL_MC[1], '--samples', '60',
-            '--seed', '3', '--workers', '0', '--batch', '3', '--no-progress',
+            '--seed', '3', '--workers', str(workers), '--batch', '3', '--no-progress',
             '--out', str(out)] + sum((['--metric', m] for m in MODE_METRICS), [])
 
 
 def test_killed_sweep_resumes_to_the_same_table(tmp_path, capsys):
+    """Killed (SIGKILL) in this process's child while serial, resumed on a 2-worker local
+    cluster, compared with an uninterrupted serial run."""
     killed = tmp_path / 'killed.parquet'
     proc = subprocess.Popen([sys.executable, '-m', 'memsgyro_sim.cli', *_argv(killed)],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -261,7 +269,7 @@ def test_killed_sweep_resumes_to_the_same_table(tmp_path, capsys):
     assert proc.returncode == -signal.SIGKILL, 'the sweep finished before it was killed'
     on_disk = len(read_table(killed))
     assert 12 <= on_disk < 60
-    assert main(_argv(killed) + ['--json']) == 0
+    assert main(_argv(killed, workers=2) + ['--json']) == 0
     summary = json.loads(capsys.readouterr().out)
     assert (summary['resumed'], summary['computed']) == (on_disk, 60 - on_disk)
     assert main(_argv(tmp_path / 'whole.parquet')) == 0

@@ -285,7 +285,7 @@ def run_sweep(sweep: Sweep, out, workers: int = 2, scheduler: Optional[str] = No
     size = batch or batch_size(len(todo), workers)
     batches = [todo[i:i + size] for i in range(0, len(todo), size)]
     fn = partial(evaluate_batch, sweep)
-    results = (_serial(fn, batches) if workers == 0 and not scheduler
+    results = (_serial(fn, batches) if (workers == 0 and not scheduler) or not batches
                else _on_dask(fn, batches, workers, scheduler))
     lost, computed = [], 0
     with tqdm(total=len(points), initial=len(done), unit='point', disable=not progress,

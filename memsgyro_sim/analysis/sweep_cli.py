@@ -2,7 +2,8 @@
 
     memsgyro sweep [--device D] --param KEY=RANGE ... [--samples N] [--metric NAME ...]
                    [--workers N | --scheduler ADDRESS] --out results.parquet [--plot FILE.png]
-                   [--seed S] [--threshold METRIC<=VALUE] [--bandwidth HZ] [--duration S]
+                   [--plot-metric NAME ...] [--seed S] [--threshold METRIC<=VALUE]
+                   [--bandwidth HZ] [--duration S]
                    [--batch N] [--no-progress] [--json]
 
 Syntax and semantics: docs/sweeps.md. Everything is checked before the first point runs.
@@ -38,6 +39,9 @@ def add_arguments(s) -> None:
                    'sweep run again with the same --out resumes')
     s.add_argument('--plot', metavar='FILE.png', help='plot: metric vs one parameter, heat map '
                    'over two, histogram for Monte Carlo')
+    s.add_argument('--plot-metric', action='append', metavar='NAME',
+                   help='metric to plot, repeatable (default: the --threshold metric if given, '
+                        'else every metric)')
     s.add_argument('--seed', type=int, default=0, help='master seed (default 0)')
     s.add_argument('--threshold', metavar='METRIC<=VALUE',
                    help='acceptance for the yield (also >=, <, >); SI units of the metric')
@@ -70,8 +74,13 @@ def run(args) -> int:
         metrics.append(threshold.metric)
     sweep = prepare_sweep(args.device, args.param, args.samples, args.seed, metrics or None,
                           EvalOptions(args.bandwidth, args.duration))
+    plot_metrics = args.plot_metric or ([threshold.metric] if threshold else None)
     if args.plot:
         plot_kind(sweep.spec.describe()['params'])
+        missing = [m for m in plot_metrics or () if m not in sweep.metrics]
+        if missing:
+            raise ValueError(f'--plot-metric {", ".join(missing)}: not among the sweep\'s '
+                             f'metrics ({", ".join(sweep.metrics)})')
     try:
         result = run_sweep(sweep, args.out, workers=args.workers, scheduler=args.scheduler,
                            batch=args.batch, progress=not args.no_progress)
@@ -93,7 +102,7 @@ def run(args) -> int:
         summary['yield'] = {'threshold': threshold.text, 'pass': n_pass, 'points': n,
                             'fraction': n_pass / n}
     if args.plot:
-        plot_sweep(table, result.manifest, args.plot, threshold=threshold)
+        plot_sweep(table, result.manifest, args.plot, plot_metrics, threshold)
         summary['plot'] = str(args.plot)
     status = 1 if result.lost else 0        # lost tasks: the sweep is not finished
     if args.json:

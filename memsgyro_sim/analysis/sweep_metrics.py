@@ -3,14 +3,16 @@
 A group is one computation that yields several metrics (the modal analysis gives every
 mode frequency and Q at once); `--metric NAME` picks metrics, and each group a point needs
 runs once. Register a new group with `@metric_group(...)` below; its function takes the
-validated Device, the EvalOptions and the point's seed and returns {metric name: value}, or
-raises PointFailure(status, reason) for a point that has no value (e.g. pull-in).
+point's PointContext (the validated Device, the EvalOptions, the seed, and the operating
+point, found once per point) and returns {metric name: value}, or raises
+PointFailure(status, reason) for a point that has no value (e.g. pull-in).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
+from functools import cached_property
 from typing import Callable
 
 import numpy as np
@@ -56,7 +58,7 @@ _GROUPS: dict[str, Callable] = {}
 
 
 def metric_group(group: str, metrics: list[tuple[str, str, str]]):
-    """Register `fn(device, options, seed) -> {name: value}` for (name, unit, description)s."""
+    """Register `fn(PointContext) -> {name: value}` for (name, unit, description)s."""
     def register(fn):
         _GROUPS[group] = fn
         for name, unit, description in metrics:
@@ -117,11 +119,26 @@ class Threshold:
                     '>': v > self.value}[self.op]
 
 
+@dataclass
+class PointContext:
+    """What a metric group gets: the validated device, the sweep's options, the point's seed."""
+
+    device: object
+    options: EvalOptions
+    seed: int
+
+    @cached_property
+    def operating_point(self):
+        """(Dynamics, DC volts, equilibrium state) at the DC biases, checked (_operating_point)."""
+        return _operating_point(self.device)
+
+
 def evaluate(device, names: list[str], options: EvalOptions, seed: int) -> dict[str, float]:
     """{name: value} of the requested metrics; each needed group runs once."""
     values: dict[str, float] = {}
+    ctx = PointContext(device, options, seed)
     for group in dict.fromkeys(METRICS[n].group for n in names):
-        values.update(_GROUPS[group](device, options, seed))
+        values.update(_GROUPS[group](ctx))
     return {n: float(values[n]) for n in names}
 
 
@@ -174,13 +191,13 @@ def _mode_of(found, dof: str, role: str):
     ('q_drive', '1', 'quality factor of the drive mode'),
     ('q_sense', '1', 'quality factor of the sense mode'),
 ])
-def _modes(device, options: EvalOptions, seed: int) -> dict:
+def _modes(ctx: PointContext) -> dict:
     """Modes of the equations linearised about the biased equilibrium (analysis/modes.py);
     without a gyro section the drive is z and the sense y."""
     from memsgyro_sim.analysis.modes import modes
-    dyn, volts, _ = _operating_point(device)
+    dyn, volts, _ = ctx.operating_point
     found, _ = modes(dyn, volts)
-    gyro = device.gyro
+    gyro = ctx.device.gyro
     drive = _mode_of(found, gyro.drive.dof if gyro else 'z', 'drive')
     sense = _mode_of(found, gyro.sense.dof if gyro else 'y', 'sense')
     return {'f_drive_hz': drive.frequency_hz, 'f_sense_hz': sense.frequency_hz,
@@ -194,11 +211,11 @@ def _modes(device, options: EvalOptions, seed: int) -> dict:
     ('arw_deg_rth', 'deg/sqrt(h)', 'angle random walk N (IEEE 952, two-sided)'),
     ('mdr_rad_s', 'rad/s', 'minimum detectable rate: density x sqrt(--bandwidth)'),
 ])
-def _noise_budget(device, options: EvalOptions, seed: int) -> dict:
+def _noise_budget(ctx: PointContext) -> dict:
     """analysis/noise_budget.py at the checked operating point (conventions: docs/noise.md)."""
     from memsgyro_sim.analysis.noise_budget import noise_budget
-    _operating_point(device)
-    nb = noise_budget(device, options.bandwidth_hz)
+    ctx.operating_point            # PointFailure at a pulled-in point: noise_budget assumes none
+    nb = noise_budget(ctx.device, ctx.options.bandwidth_hz)
     return {'scale_factor': nb.scale_factor,
             'rate_noise_density_rad_s_rthz': nb.rate_noise_density_rad_s_rthz,
             'arw_deg_rth': nb.arw_deg_rth, 'mdr_rad_s': nb.mdr_rad_s}
@@ -218,7 +235,7 @@ TEST_RATE_FRACTION = 0.1   # the rate step, as a fraction of gyro.full_scale
     ('td_mdr_rad_s', 'rad/s', 'time domain: that density x sqrt(--bandwidth)'),
     ('td_scale_factor_error', '1', 'time domain: (mean output change) / (rate step) - 1'),
 ])
-def _time_domain(device, options: EvalOptions, seed: int) -> dict:
+def _time_domain(ctx: PointContext) -> dict:
     """A GyroSimulator run seeded with the point's seed: the drive locks (at most
     LOCK_TIMEOUT_S), then duration/2 at zero rate and, after the output filter and the frame
     filter settle, duration/2 at a rate step of TEST_RATE_FRACTION x full scale.
@@ -229,8 +246,9 @@ def _time_domain(device, options: EvalOptions, seed: int) -> dict:
     from memsgyro_sim.analysis.noise_budget import arw_deg_rth
     from memsgyro_sim.sim.filters import butterworth_enbw
     from memsgyro_sim.sim.gyro import GyroSimulator
-    _operating_point(device)
-    sim = GyroSimulator(device, seed=seed)
+    ctx.operating_point            # PointFailure at a pulled-in point
+    device, options = ctx.device, ctx.options
+    sim = GyroSimulator(device, seed=ctx.seed)
     n_lock = int(np.ceil(LOCK_TIMEOUT_S / sim.output_period))
     step = max(1, int(round(0.01 / sim.output_period)))
     for _ in range(0, n_lock, step):

@@ -162,7 +162,9 @@ def plot_sweep(table, manifest: dict, path, metrics: Optional[list[str]] = None,
         _histogram(fig, table, manifest, metrics, threshold)
     params = ', '.join(f'{p["key"]}={p["range"]}' for p in manifest['params'])
     failed = _failed_text(table)
+    mdr = any('mdr' in m for m in metrics)
     fig.suptitle(f'{manifest["device"]}: {manifest["n_points"]} points, {params}'
+                 + (f'; MDR bandwidth {manifest["options"]["bandwidth_hz"]:g} Hz' if mdr else '')
                  + (f'\nfailed: {failed}' if failed else ''), fontsize=9)
     fig.savefig(path, dpi=dpi)
     return kind
