@@ -203,7 +203,8 @@ def test_rate_random_walk():
     """K within 20 %: at the longest taus a RRW record has only EDF ~ 10 per point
     (+-22 % on sigma), the +1/2 line averages strongly correlated points; over
     100 seeds of this 1 h record the fitted K scattered by 1 % (std), and the
-    reported 68 % CI contained the truth in 94 % of them."""
+    reported 68 % CI (read at the middle of the +1/2 region) contained the truth in 90 %
+    of seeds 2000..2099."""
     rate = rate_random_walk(np.random.default_rng(2), int(FS_K * T_K), FS_K, K_TRUE)
     terms = A.fit_noise_terms(A.overlapping_adev(rate, FS_K))
     k = terms.rate_random_walk_rad_s2_rthz

@@ -566,10 +566,18 @@ def fit_noise_terms(result: AllanResult, min_tau_s: Optional[float] = None,
        sigma somewhere in its region -- e.g. a minimum that white + random walk
        alone reproduce is their crossover, not a bias-instability floor.
 
-    CIs: the relative CI of the measured sigma at the region point nearest to
-    1 s (N) / 3 s (K) / at tau_B (B).  The EDF-weighted line is in fact more
-    precise, but neighbouring taus are strongly correlated, so its formal
-    error would be optimistic; the CI of a direct reading is the honest one.
+    CIs: the relative CI of the measured sigma at one region point: N at the
+    point nearest to 1 s, K at the middle of its region (the +1/2 region
+    usually starts well above 3 s, where the first point has a large EDF and its
+    CI covered K in only 45 % of 40 white + RRW seeds; the middle: 88 %).  The
+    EDF-weighted line is in fact more precise, but neighbouring taus are
+    strongly correlated, so its formal error would be optimistic; the CI of a
+    direct reading is the honest one.
+    B: lower limit from the CI of sigma_min itself (sigma_min <= every sigma_i,
+    so it is conservative), upper limit from the CI of the flat point where the
+    fitted power-law model is lowest, a point chosen by the smooth fit and not
+    by the noise.  The upper limit of sigma_min itself is pulled low with the
+    minimum (coverage 48 % over 200 flicker seeds; with this choice 68 %).
 
     ``min_tau_s``/``max_tau_s`` restrict the taus used.
     """
@@ -644,7 +652,8 @@ def fit_noise_terms(result: AllanResult, min_tau_s: Optional[float] = None,
             b_val = s_min / FLICKER_FACTOR
             terms.bias_instability_rad_s = b_val
             terms.bias_instability_low_rad_s = float(lo[i_min]) / FLICKER_FACTOR
-            terms.bias_instability_high_rad_s = float(hi[i_min]) / FLICKER_FACTOR
+            i_hi = int(flat_ok[np.argmin(comp.sum(axis=0)[flat_ok])])
+            terms.bias_instability_high_rad_s = float(hi[i_hi]) / FLICKER_FACTOR
             terms.bias_instability_deg_h = rad_s_to_deg_h(b_val)
             terms.bias_instability_tau_s = float(taus[i_min])
             terms.bias_instability_sigma_min_rad_s = s_min
@@ -671,7 +680,7 @@ def fit_noise_terms(result: AllanResult, min_tau_s: Optional[float] = None,
             if terms.bias_instability_rad_s is not None:
                 other = other + comp[_I_FLICKER]
             k_val = _line_fit(taus, ad, edf, rrw_region, +0.5, 3.0, other)
-            best = _nearest(taus, rrw_region, 3.0)
+            best = int(rrw_region[rrw_region.size // 2])
             terms.rate_random_walk_rad_s2_rthz = k_val
             terms.rate_random_walk_low_rad_s2_rthz = k_val * float(lo[best] / ad[best])
             terms.rate_random_walk_high_rad_s2_rthz = k_val * float(hi[best] / ad[best])

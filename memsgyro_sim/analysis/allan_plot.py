@@ -59,6 +59,17 @@ def _rrw_text(t: NoiseTerms) -> str:
                fmt_value(t.rate_random_walk_deg_h_rth)))
 
 
+def _placement(taus: np.ndarray, tau: float, dx: float, dy: float) -> dict:
+    """Annotation offset [points] and alignment that keep the text inside the axes.
+
+    Points in the right 40 % of the (log) tau range get their text to the left.
+    """
+    lo, hi = np.log10(taus[0]), np.log10(taus[-1])
+    if hi > lo and (np.log10(tau) - lo) / (hi - lo) > 0.6:
+        return {'xytext': (-abs(dx), dy), 'ha': 'right'}
+    return {'xytext': (dx, dy), 'ha': 'left'}
+
+
 def plot_allan(result: AllanResult, terms: NoiseTerms, path: str, title: str = '',
                dpi: int = 120) -> AllanPlotInfo:
     """Write a log-log Allan deviation plot [deg/h vs s] as PNG to ``path``; return what was drawn.
@@ -96,8 +107,8 @@ def plot_allan(result: AllanResult, terms: NoiseTerms, path: str, title: str = '
         ax.plot(*pt, 's', color='tab:green', markersize=9, markeredgecolor='k', zorder=5)
         info.annotations['arw'] = _arw_text(terms)
         info.points_deg_h['arw'] = pt
-        ax.annotate(info.annotations['arw'], pt, xytext=(12, 12), textcoords='offset points',
-                    fontsize=8, color='darkgreen',
+        ax.annotate(info.annotations['arw'], pt, **_placement(taus, pt[0], 12, 12),
+                    textcoords='offset points', fontsize=8, color='darkgreen',
                     bbox=dict(boxstyle='round', fc='w', alpha=0.85),
                     arrowprops=dict(arrowstyle='-', color='darkgreen'))
     else:
@@ -115,8 +126,8 @@ def plot_allan(result: AllanResult, terms: NoiseTerms, path: str, title: str = '
         ax.plot(*pt, 'D', color='tab:red', markersize=8, markeredgecolor='k', zorder=5)
         info.annotations['rrw'] = _rrw_text(terms)
         info.points_deg_h['rrw'] = pt
-        ax.annotate(info.annotations['rrw'], pt, xytext=(12, -36), textcoords='offset points',
-                    fontsize=8, color='darkred',
+        ax.annotate(info.annotations['rrw'], pt, **_placement(taus, pt[0], 12, -36),
+                    textcoords='offset points', fontsize=8, color='darkred',
                     bbox=dict(boxstyle='round', fc='w', alpha=0.85),
                     arrowprops=dict(arrowstyle='-', color='darkred'))
     else:
@@ -129,7 +140,7 @@ def plot_allan(result: AllanResult, terms: NoiseTerms, path: str, title: str = '
         ax.plot(*pt, 'o', color='tab:orange', markersize=10, markeredgecolor='k', zorder=5)
         info.annotations['bias_instability'] = _bi_text(terms)
         info.points_deg_h['bias_instability'] = pt
-        ax.annotate(info.annotations['bias_instability'], pt, xytext=(-40, 28),
+        ax.annotate(info.annotations['bias_instability'], pt, **_placement(taus, pt[0], -40, 28),
                     textcoords='offset points', fontsize=8, color='saddlebrown',
                     bbox=dict(boxstyle='round', fc='w', alpha=0.85),
                     arrowprops=dict(arrowstyle='-', color='saddlebrown'))
