@@ -34,6 +34,7 @@ from memsgyro_sim.analysis.sweep_spec import Point, SweepSpec, parse_param
 from memsgyro_sim.model.device import (DeviceError, device_from_dict, device_yaml_text,
                                        resolve_device_path)
 from memsgyro_sim.model.key_paths import BadKeyPath, unit_of
+from memsgyro_sim.sim.integrator import PullIn
 
 MANIFEST = '_sweep.json'
 FORMAT = 'memsgyro-sweep/1'
@@ -107,11 +108,12 @@ def evaluate_point(sweep: Sweep, point: Point, data: Optional[dict] = None) -> d
         row.update(status=e.status, reason=e.reason)
     except (BadKeyPath, DeviceError) as e:
         row.update(status='invalid', reason=str(e))
+    except PullIn as e:
+        row.update(status='pull_in', reason=str(e))
     except FloatingPointError as e:
         row.update(status='no_convergence', reason=f'FloatingPointError: {e}')
     except Exception as e:                         # noqa: BLE001 - the sweep carries on
-        status = 'pull_in' if type(e).__name__ == 'PullIn' else 'error'
-        row.update(status=status, reason=f'{type(e).__name__}: {e}')
+        row.update(status='error', reason=f'{type(e).__name__}: {e}')
     return row
 
 
