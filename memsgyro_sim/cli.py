@@ -11,6 +11,7 @@ line to stderr and exits with status 2; a run that ends in pull-in exits with st
                       [--frame-rate WX WY WZ] [--dt S] --out FILE.npz|FILE.csv [--json]
     memsgyro decay [--device D] [--voltage V] [--json]
     memsgyro mdr [--device D] [--bandwidth HZ] [--sense-bias V] [--json]
+                 [--sweep KEY [--span LOW HIGH] [--points N] [--plot FILE.png]]
     memsgyro device-format
     memsgyro demo
 
@@ -171,6 +172,10 @@ def cmd_mdr(args) -> int:
     from memsgyro_sim.model.device import load_device
     if not (args.bandwidth > 0 and math.isfinite(args.bandwidth)):
         raise UsageError(f'--bandwidth must be a finite number > 0 Hz, got {args.bandwidth}')
+    if args.sweep:
+        return _mdr_sweep(args)
+    if args.plot or args.span or args.points:
+        raise UsageError('--span, --points and --plot go with --sweep KEY')
     dev = load_device(args.device)
     result = {'device': dev.name, **noise_budget(dev, args.bandwidth, args.sense_bias).to_dict()}
     if args.json:
@@ -193,6 +198,26 @@ def cmd_mdr(args) -> int:
     print_table(('source', 'rate_noise_density_rad_s_rthz', 'mdr_rad_s', 'share'),
                 [(c['source'], c['rate_noise_density_rad_s_rthz'], c['mdr_rad_s'], c['share'])
                  for c in result['contributions']], title='contributions')
+    return 0
+
+
+def _mdr_sweep(args) -> int:
+    from memsgyro_sim.analysis.mdr_sweep import mdr_sweep, plot_mdr_sweep
+    sweep = mdr_sweep(args.device, args.sweep, args.span or (-0.1, 0.1), args.points or 21,
+                      args.bandwidth)
+    if args.plot:
+        plot_mdr_sweep(sweep, args.plot)
+    result = sweep.to_dict()
+    if args.json:
+        print_json(result)
+    else:
+        print_table(('relative_change', 'mdr_rad_s', 'normalised_mdr', 'error'),
+                    [(p['relative_change'], p['mdr_rad_s'], p['normalised_mdr'],
+                      p['error'] or '') for p in result['points']],
+                    title=f'MDR of {sweep.device} at {sweep.bandwidth_hz:g} Hz against '
+                          f'{sweep.key} (nominal {sweep.nominal_value:g} {sweep.unit})')
+        if args.plot:
+            print(f'plot: {args.plot}')
     return 0
 
 
@@ -366,6 +391,13 @@ def build_parser() -> argparse.ArgumentParser:
                    'the MDR (default 10)')
     s.add_argument('--sense-bias', type=float, metavar='V', help='DC bias on the sense-tuning '
                    'source [V] (default: the device file\'s gyro.sense.dc_bias)')
+    s.add_argument('--sweep', metavar='KEY', help='sweep the MDR over a relative change of a '
+                   'numeric key path of the device file, e.g. beams.*.width (all beams)')
+    s.add_argument('--span', nargs=2, type=float, metavar=('LOW', 'HIGH'),
+                   help='relative change range of --sweep (default -0.1 0.1)')
+    s.add_argument('--points', type=int, help='points of --sweep (default 21)')
+    s.add_argument('--plot', metavar='FILE.png', help='plot of --sweep: normalised MDR against '
+                   'the relative change (the seed paper\'s Fig. 6)')
 
     add('device-format', cmd_device_format, 'print the device file format (Markdown)',
         device_default=None, json_flag=False)

@@ -1,0 +1,97 @@
+"""The minimum detectable rate against the relative change of one device parameter.
+
+The seed paper's Fig. 6 (MDR against beam-width tolerance, normalised to the nominal
+design) generalised to any numeric key path of the device file (`model.key_paths`): each
+point changes every value the path names by the same relative amount, rebuilds and
+validates the device and evaluates `noise_budget` at it. A point that cannot be evaluated
+(invalid device, no drive resonance) is kept with its reason and a NaN.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+import yaml
+
+from memsgyro_sim.analysis.noise_budget import noise_budget
+from memsgyro_sim.model.device import DeviceError, device_from_dict, device_yaml_text
+from memsgyro_sim.model.key_paths import BadKeyPath, resolve, set_value, unit_of
+
+
+@dataclass
+class MdrSweep:
+    """MDR [rad/s] per relative change of `key`; `normalised` is MDR / MDR(nominal)."""
+
+    device: str
+    key: str
+    unit: str
+    nominal_value: float
+    bandwidth_hz: float
+    relative_change: np.ndarray
+    mdr_rad_s: np.ndarray
+    normalised: np.ndarray
+    failures: dict[float, str] = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return {'device': self.device, 'key': self.key, 'unit': self.unit,
+                'nominal_value': self.nominal_value, 'bandwidth_hz': self.bandwidth_hz,
+                'points': [{'relative_change': float(r), 'mdr_rad_s': float(m),
+                            'normalised_mdr': float(n),
+                            'error': self.failures.get(float(r))}
+                           for r, m, n in zip(self.relative_change, self.mdr_rad_s,
+                                              self.normalised)]}
+
+
+def mdr_sweep(device: str, key: str, span=(-0.1, 0.1), points: int = 21,
+              bandwidth_hz: float = 10.0) -> MdrSweep:
+    lo, hi = (float(v) for v in span)
+    if not (np.isfinite(lo) and np.isfinite(hi) and -1 < lo < hi):
+        raise ValueError(f'--span must be two finite relative changes with -1 < LOW < HIGH, '
+                         f'got {lo} {hi}')
+    if not 2 <= points <= 10000:
+        raise ValueError(f'--points must be in [2, 10000], got {points}')
+    data = yaml.safe_load(device_yaml_text(device))
+    found = resolve(data, key)
+    values = [v for _, v in found]
+    if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values):
+        raise BadKeyPath(f'{key}: not a number ({", ".join(f"{p} = {v!r}" for p, v in found)})')
+    rel = np.unique(np.r_[np.linspace(lo, hi, points), 0.0] if lo <= 0 <= hi
+                    else np.linspace(lo, hi, points))
+    mdr = np.full(rel.shape, np.nan)
+    failures = {}
+    for i, r in enumerate(rel):
+        try:
+            dev = device_from_dict(set_value(data, key, float(r), 'relative'),
+                                   f'{device} with {key} x (1 {r:+.4g})')
+            mdr[i] = noise_budget(dev, bandwidth_hz).mdr_rad_s
+        except (DeviceError, ValueError, np.linalg.LinAlgError) as err:
+            failures[float(r)] = str(err)
+    nominal = mdr[rel == 0.0][0] if np.any(rel == 0.0) else noise_budget(
+        device_from_dict(data, device), bandwidth_hz).mdr_rad_s
+    return MdrSweep(str(device), key, unit_of(data, key), float(values[0]), bandwidth_hz,
+                    rel, mdr, mdr / nominal, failures)
+
+
+def plot_mdr_sweep(sweep: MdrSweep, path: str, title: Optional[str] = None) -> None:
+    """Normalised MDR against the relative change [%], PNG (the paper's Fig. 6)."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(6.4, 4.4), dpi=120)
+    ax.plot(100 * sweep.relative_change, sweep.normalised, 'o-', ms=3)
+    ax.axhline(1.0, color='0.6', lw=0.8)
+    ax.axvline(0.0, color='0.6', lw=0.8)
+    unit = f' [{sweep.unit}]' if sweep.unit else ''
+    ax.set_xlabel(f'relative change of {sweep.key} [%] (nominal {sweep.nominal_value:.4g}'
+                  f'{unit})')
+    nominal = sweep.mdr_rad_s[sweep.relative_change == 0.0]
+    ax.set_ylabel('MDR / MDR(nominal) [1]' + (f'\n(nominal {nominal[0]:.3g} rad/s at '
+                                                f'{sweep.bandwidth_hz:g} Hz)'
+                                                if nominal.size else ''))
+    ax.set_title(title or f'{sweep.device}: minimum detectable rate against {sweep.key}')
+    ax.grid(True, which='both', alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)

@@ -1,0 +1,80 @@
+"""`memsgyro mdr`: the noise budget's JSON, its bandwidth law, and the Fig. 6 width sweep.
+
+The sweep is checked against the split-mode closed form of the readout-limited MDR:
+MDR ~ 1/SF ~ (w_s^2 - w_d^2) / w_d (physics.md section 5), with guided-beam stiffnesses
+k_y ~ w^3, k_z ~ w (tests/closed_forms.py) and the drive bias's parallel-plate spring
+-eps A V^2 / g^3 on k_z (physics.md section 1).
+"""
+
+import json
+import math
+
+import pytest
+import yaml
+
+from closed_forms import stiffness_and_inertia
+from memsgyro_sim.cli import main
+from memsgyro_sim.model.device import device_yaml_text
+
+EPS0 = 8.8541878128e-12
+
+
+def run_json(capsys, *argv):
+    assert main(list(argv) + ['--json']) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_mdr_json_keys_bandwidth_law_and_shares(capsys):
+    a = run_json(capsys, 'mdr', '--bandwidth', '10')
+    b = run_json(capsys, 'mdr', '--bandwidth', '100')
+    for key in ('scale_factor', 'rate_noise_density_rad_s_rthz', 'arw_deg_rth', 'mdr_rad_s',
+                'bandwidth_hz', 'contributions'):
+        assert key in a
+    assert b['mdr_rad_s'] / a['mdr_rad_s'] == pytest.approx(math.sqrt(10), rel=1e-12)
+    n = a['rate_noise_density_rad_s_rthz']
+    assert a['arw_deg_rth'] == pytest.approx(n / math.sqrt(2) * 180 / math.pi * 60, rel=1e-12)
+    assert sum(c['share'] for c in a['contributions']) == pytest.approx(1.0, rel=1e-12)
+    assert {c['source'] for c in a['contributions']} >= {'readout'}
+    assert any(c['source'].startswith('thermomechanical/') for c in a['contributions'])
+
+
+def readout_limited_ratio(r):
+    """MDR(width x (1 + r)) / MDR(nominal) from the closed forms."""
+    data = yaml.safe_load(device_yaml_text('midos_gyro'))
+    k, inert = stiffness_and_inertia(data)
+    e = next(e for e in data['electrodes'] if e['source'] == 'drive')
+    area = (e['extent']['x'][1] - e['extent']['x'][0]) * (e['extent']['y'][1] - e['extent']['y'][0])
+    k_e = EPS0 * area * data['gyro']['drive']['dc_bias'] ** 2 / e['gap'] ** 3
+    m = inert['y']
+
+    def split(s):
+        ws2, wd2 = k['y'] * s ** 3 / m, (k['z'] * s - k_e) / m
+        return (ws2 - wd2) / math.sqrt(wd2)
+    return split(1 + r) / split(1.0)
+
+
+def test_width_sweep_follows_the_split_mode_closed_form(capsys, tmp_path):
+    png = tmp_path / 'fig6.png'
+    out = run_json(capsys, 'mdr', '--sweep', 'beams.*.width', '--span', '-0.1', '0.1',
+                   '--points', '5', '--plot', str(png))
+    assert png.stat().st_size > 10_000
+    pts = {round(p['relative_change'], 9): p for p in out['points']}
+    assert pts[0.0]['normalised_mdr'] == 1.0
+    for r in (-0.1, -0.05, 0.05, 0.1):
+        # 1 %: the closed form leaves out the drive bias's static deflection (0.1 um of the
+        # 10 um gap, +3 % on k_e, 0.1 % on w_d^2) and the thermomechanical share (1e-6).
+        assert pts[r]['normalised_mdr'] == pytest.approx(readout_limited_ratio(r), rel=0.01)
+        assert pts[r]['error'] is None
+
+
+@pytest.mark.parametrize('argv, message', [
+    (['mdr', '--device', 'torsion_resonator'], 'no gyro section'),
+    (['mdr', '--bandwidth', '0'], '--bandwidth'),
+    (['mdr', '--sweep', 'beams.*.wdth'], 'wdth'),
+    (['mdr', '--sweep', 'beams.*.width', '--span', '0.1', '-0.1'], '--span'),
+    (['mdr', '--plot', 'x.png'], '--sweep'),
+])
+def test_mdr_bad_input_is_one_clear_line(capsys, argv, message):
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count('\n') == 1
