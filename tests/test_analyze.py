@@ -234,6 +234,33 @@ def test_allan_fits_recover_amplitudes_within_ci_over_seeds(kind):
     assert np.median(widths) < 3.0 * np.std(ratios), (kind, np.median(widths), np.std(ratios))
 
 
+def test_band_limited_output_is_not_read_as_bias_instability():
+    """White noise through a 4th-order Butterworth at f_c = 100 Hz (scipy.signal), sampled at
+    1 kHz like the gyro node's output: the Allan deviation has a hump near 0.5 / f_c whose
+    flat top the plain fit took for a bias-instability floor in 3 of these 20 records of
+    5 s.  analyze_run starts the fits at 5x the hump's tau: no B in any of them, and N,
+    identified in 12, within 10 % (measured 0.94..1.08; reported CI half width ~6.5 %)."""
+    import scipy.signal
+    from memsgyro_sim.analysis.run_analysis import FILTER_TAU_FACTOR, filter_min_tau
+    fs, fc, n_true = 1000.0, 100.0, N1S / math.sqrt(2.0)
+    sos = scipy.signal.butter(4, fc, fs=fs, output='sos')
+    spurious_without, ratios = 0, []
+    for seed in range(20):
+        x = scipy.signal.sosfilt(sos, white_rate(np.random.default_rng(seed), 7000, fs, N1S))
+        res = A.overlapping_adev(x[2000:], fs)
+        min_tau = filter_min_tau(res)
+        assert 0.3 / fc <= min_tau / FILTER_TAU_FACTOR <= 0.7 / fc, min_tau
+        spurious_without += A.fit_noise_terms(res).bias_instability_rad_s is not None
+        terms = A.fit_noise_terms(res, min_tau_s=min_tau)
+        assert terms.bias_instability_rad_s is None, seed
+        if terms.arw_rad_s_rthz is not None:
+            ratios.append(terms.arw_rad_s_rthz / n_true)
+    assert spurious_without >= 1      # the problem is real (3 of 20 when written)
+    assert len(ratios) >= 10 and np.all(np.abs(np.array(ratios) - 1.0) < 0.1), ratios
+    assert filter_min_tau(A.overlapping_adev(
+        white_rate(np.random.default_rng(1), 5000, fs, N1S), fs)) is None
+
+
 # --------------------------------------------------------------------------- readers
 
 NUMERIC_SKIP = {'file', 'reader'}

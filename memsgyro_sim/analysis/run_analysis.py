@@ -71,6 +71,8 @@ class RunAnalysis:
     run: RecordedRun
     allan: AllanResult
     terms: NoiseTerms
+    fit_min_tau_s: Optional[float]
+    """Shortest tau of the fits when the record is band-limited (:func:`filter_min_tau`)."""
     allan_stretch: Tuple[int, int]
     """[start, stop) of the output samples the Allan deviation was computed on."""
     allan_input: str
@@ -127,6 +129,7 @@ class RunAnalysis:
             'samples_total': int(self.run.t_s.size),
             'record_duration_s': float(self.run.t_s[-1] - self.run.t_s[0]),
             'allan_input': self.allan_input,
+            'fit_min_tau_s': self.fit_min_tau_s,
             'allan_start_s': float(self.run.t_s[a]),
             'allan_end_s': float(self.run.t_s[b - 1]),
             'dt_median_s': s.dt_median_s,
@@ -161,6 +164,9 @@ class RunAnalysis:
         if s.gaps:
             out.append(f'{len(s.gaps)} gap(s) in the stamps ({s.missing_samples} samples '
                        'missing)')
+        if self.fit_min_tau_s is not None:
+            out.append(f'the Allan deviation rises at its shortest taus (output filter): fits '
+                       f'from tau = {fmt_value(self.fit_min_tau_s)} s')
         a, b = self.allan_stretch
         out.append(f'Allan deviation of {self.allan_input}: t = {fmt_value(self.run.t_s[a])} .. '
                    f'{fmt_value(self.run.t_s[b - 1])} s')
@@ -270,6 +276,32 @@ def _allan_stretch(run: RecordedRun, plateaus: List[Plateau]) -> Tuple[Tuple[int
     return best, 'the longest gap-free part of one settled constant-truth plateau'
 
 
+#: The Allan deviation "rises" at its shortest tau if sigma(2 tau0) > this x sigma(tau0).
+RISE_FACTOR = 1.05
+#: Band-limited record: the fits start at this many times the tau of the first maximum.
+#: 4th-order Butterworth at f_c (hump at ~0.5 / f_c), white noise, 20 seeds each: N low by
+#: 3 % from 2x; from 5x (~2.5 / f_c) by 0..2 % (60 s records), N found in 20/20 records of
+#: 20 s and 12/20 of 5 s; from 10x only 0/20 of 5 s.
+FILTER_TAU_FACTOR = 5.0
+
+
+def filter_min_tau(result: AllanResult) -> Optional[float]:
+    """Shortest tau for the IEEE 952 fits of a band-limited record, or None.
+
+    Low-passed (oversampled) white noise has an Allan deviation that rises from tau0 to a
+    hump near tau ~ 0.5 / f_c before it joins the -1/2 line; no power-law term describes
+    the hump, and its flat top would read as a bias-instability floor.  No gyro noise term
+    rises at the shortest taus, so a rise there marks the output filter: the fits then start
+    at ``FILTER_TAU_FACTOR`` times the tau of the first maximum (docs/noise.md, "Practical
+    consequences": the filter-shaped start of the -1/2 region biases N low).
+    """
+    ad = result.adev_rad_s
+    if ad.size < 3 or not ad[1] > RISE_FACTOR * ad[0]:
+        return None
+    first_max = int(np.argmax(np.diff(ad) < 0))
+    return FILTER_TAU_FACTOR * float(result.taus_s[first_max])
+
+
 def analyze_run(run: RecordedRun, bandwidth_hz: float = DEFAULT_BANDWIDTH_HZ,
                 settle_s: Optional[float] = None) -> RunAnalysis:
     """Analyse a loaded run (see the module docstring); ``bandwidth_hz`` > 0 for the MDR."""
@@ -282,7 +314,8 @@ def analyze_run(run: RecordedRun, bandwidth_hz: float = DEFAULT_BANDWIDTH_HZ,
                                             run.truth_rad_s, settle_s)
     (a, b), where = _allan_stretch(run, plateaus)
     result = overlapping_adev(run.rate_rad_s[a:b], run.sampling.sample_rate_hz)
-    terms = fit_noise_terms(result)
+    min_tau = filter_min_tau(result)
+    terms = fit_noise_terms(result, min_tau_s=min_tau)
     calibration = None
     if run.truth_t_s is not None:
         calibration = (fit_steps(plateaus, run.sampling.sample_rate_hz, terms.arw_rad_s_rthz,
@@ -290,7 +323,8 @@ def analyze_run(run: RecordedRun, bandwidth_hz: float = DEFAULT_BANDWIDTH_HZ,
                        else StepCalibration(settle_s=settle_s, reason=reason))
     density = terms.rate_noise_density_rad_s_rthz
     prediction, why_not = physics_prediction(run.device_yaml, bandwidth_hz)
-    return RunAnalysis(run=run, allan=result, terms=terms, allan_stretch=(a, b),
+    return RunAnalysis(run=run, allan=result, terms=terms, fit_min_tau_s=min_tau,
+                       allan_stretch=(a, b),
                        allan_input=where, calibration=calibration,
                        bandwidth_hz=float(bandwidth_hz),
                        mdr_rad_s=None if density is None else mdr(density, bandwidth_hz),
