@@ -128,9 +128,8 @@ class GyroNode(Node):
                       for rel, cls in OUTPUT_TOPICS.items()}
         self._pubs[DIAGNOSTICS_TOPIC] = self.create_publisher(
             DiagnosticArray, DIAGNOSTICS_TOPIC, DIAGNOSTICS_QOS)
-        self._clock_pub = None
         if self.time_mode == 'fast':
-            self._clock_pub = self.create_publisher(ClockMsg, '/clock', CLOCK_QOS)
+            self._pubs['/clock'] = self.create_publisher(ClockMsg, '/clock', CLOCK_QOS)
         elif self.time_mode == 'external':
             # Created before the command subscriptions: when a /clock message and a command
             # are ready together, the executor runs the /clock callback first.
@@ -155,7 +154,7 @@ class GyroNode(Node):
         self.create_timer(p['diagnostics_period'], self.publish_diagnostics, clock=self._steady)
         if self.time_mode == 'fast':
             self._run.start(0)
-            self._clock_pub.publish(clock_message(0))
+            self._publish('/clock', clock_message(0))
         self.get_logger().info(
             f'{p["device"]} ({sim.drive_mode}), {1.0 / self._period:g} Hz, rate axis '
             f'{"xyz"[sim.rate_axis]}, time mode {self.time_mode}'
@@ -308,9 +307,9 @@ class GyroNode(Node):
                 return
         run = self._run
         pulled, bad = run.pulled_in, run.non_finite
-        if self._clock_pub is not None:
+        if self.time_mode == 'fast':
             # /clock first: consumers on sim time never get a message stamped ahead of it.
-            self._clock_pub.publish(clock_message(
+            self._publish('/clock', clock_message(
                 run.now_ns() + round(n * self._period * 1e9)))
         run.advance(n, self._publish)
         if run.non_finite > bad:
@@ -325,7 +324,13 @@ class GyroNode(Node):
             self.done = True
 
     def _publish(self, topic: str, data) -> None:
-        self._pubs[topic].publish(data)
+        try:
+            self._pubs[topic].publish(data)
+        except RuntimeError:  # rclpy's RCLError
+            # SIGINT/SIGTERM shut the context down in the middle of a chunk: the rest of
+            # it is still recorded, no longer published, and main() finishes the file.
+            if self.context.ok():
+                raise
 
     # --- diagnostics and shutdown --------------------------------------------------------------
 

@@ -76,7 +76,11 @@ COMMAND_TOPICS = {
 
 DRIVE_STATE_NAMES = ('amplitude', 'frequency', 'agc_voltage', 'locked')
 """drive/state JointState names; ``position`` holds amplitude [m], frequency [Hz], AGC
-voltage [V] and lock (1.0 locked, 0.0 not); velocity and effort are empty."""
+voltage [V] and lock (1.0 locked, 0.0 not); ``velocity`` and ``effort`` are NaN (unused).
+They are not left empty: rclpy (Fast-CDR) serializes an empty float64 sequence before the
+end of a message with 8 trailing bytes that are not initialised, which rosbags refuses
+("CDR message size mismatch") and which differ from run to run."""
+_UNUSED = [float('nan')] * len(DRIVE_STATE_NAMES)
 
 
 def type_name(cls) -> str:
@@ -184,6 +188,8 @@ class OutputMessages:
                               float(samples.drive_frequency[i]),
                               float(samples.agc_voltage[i]),
                               1.0 if samples.locked[i] else 0.0]
+            drive.velocity = _UNUSED
+            drive.effort = _UNUSED
             yield t_ns, [
                 ('imu/data_raw', self.imu(stamp, samples.rate[i])),
                 ('rate', self._vector(stamp, _one_axis(samples.rate[i], self.rate_axis))),

@@ -1,0 +1,169 @@
+"""``memsgyro replay``: publish a recorded MCAP run back onto the ROS graph with its timing.
+
+What ``ros2 bag play`` does on a full install, for installs without rosbag2.  Messages are
+read with ``memsgyro_sim.io.reader`` (finished or truncated ``.mcap`` files, rosbag2
+directories) in log-time order and published on their recorded topic names, reliable,
+keep-last 10 (a reliable publisher serves reliable and best-effort subscribers), paced so
+that log time advances ``rate`` times as fast as the wall clock.
+
+``--clock HZ`` also publishes ``/clock`` (rosgraph_msgs/Clock) in log time: at the start,
+every 1/HZ seconds of log time, just before each message at that message's log time, and
+at the file's last log time, so a node in ``external`` time mode is at a message's stamp
+when the message arrives and reaches the end of the run even when ``--topics`` keeps only
+the commands.  The start is the recorded ``memsgyro_sim`` metadata ``start_time_ns`` (the
+stamp of sim time 0) when the file has it, else the first log time; a recorded ``/clock``
+topic is then not replayed.  ``--loop`` starts again after the end (log time jumps back).
+
+The same seed and the same commands at the same samples give the same outputs, so replaying
+a run's command topics with ``--clock`` into a fresh ``gyro_node`` in external mode with the
+recorded parameters reproduces the run: exactly when each message is delivered before the
+next one is published (``Replayer.publish`` step by step, as the tests do); over a live
+graph, up to DDS delivering a command after the ``/clock`` that follows it.
+"""
+
+import itertools
+from pathlib import Path
+import struct
+import time
+from typing import Any, Iterator, Optional, Sequence, Tuple, Union
+
+from mcap.exceptions import EndOfFile, McapError
+from mcap.reader import make_reader
+
+from memsgyro_sim.io.reader import (
+    list_topics, mcap_files, message_class, read_messages, read_metadata)
+from memsgyro_sim.ros.messages import clock_message, CLOCK_QOS, OUTPUT_QOS
+from memsgyro_sim.ros.recording import METADATA_NAME
+
+__all__ = ['CLOCK_TOPIC', 'Event', 'Replayer', 'replay']
+
+CLOCK_TOPIC = '/clock'
+
+Event = Tuple[int, str, Any]
+"""(log time [ns], topic, message) in publishing order."""
+
+
+def _absolute(topic: str) -> str:
+    return topic if topic.startswith('/') else '/' + topic
+
+
+def _end_time(path: Union[str, Path]) -> Optional[int]:
+    """Largest message log time over the files' summaries (None if a file has none)."""
+    end = None
+    for file in mcap_files(path):
+        try:
+            with open(file, 'rb') as stream:
+                summary = make_reader(stream).get_summary()
+        except (McapError, EndOfFile, struct.error, ValueError):  # truncated: no summary
+            return None
+        if summary is None or summary.statistics is None:
+            return None
+        end = max(end or 0, summary.statistics.message_end_time)
+    return end
+
+
+class Replayer:
+    """Publishers for a recorded file's topics on ``node``, and the file as events."""
+
+    def __init__(self, node, path: Union[str, Path], topics: Optional[Sequence[str]] = None,
+                 clock_hz: Optional[float] = None) -> None:
+        self.path = Path(path)
+        available = list_topics(self.path)
+        if topics:
+            wanted = [_absolute(t) for t in topics]
+            unknown = [t for t in wanted if t not in available]
+            if unknown:
+                raise ValueError(f'--topics {" ".join(unknown)}: not in {self.path}; topics: '
+                                 + ', '.join(sorted(available)))
+        else:
+            wanted = sorted(available)
+        if clock_hz is not None and not clock_hz > 0:
+            raise ValueError(f'--clock must be a rate > 0 Hz; got {clock_hz}')
+        self.clock_period_ns = None if clock_hz is None else max(1, round(1e9 / clock_hz))
+        if self.clock_period_ns is not None:
+            wanted = [t for t in wanted if t != CLOCK_TOPIC]
+        self.topics = {t: available[t] for t in wanted}
+        self._pubs = {t: node.create_publisher(message_class(ty), t, OUTPUT_QOS)
+                      for t, ty in self.topics.items()}
+        self._clock_pub = None
+        if self.clock_period_ns is not None:
+            from rosgraph_msgs.msg import Clock
+            self._clock_pub = node.create_publisher(Clock, CLOCK_TOPIC, CLOCK_QOS)
+        run = read_metadata(self.path).get(METADATA_NAME, {})
+        self.start_ns = int(run['start_time_ns']) if 'start_time_ns' in run else None
+        self.end_ns = _end_time(self.path)
+
+    def _messages(self) -> Iterator[Event]:
+        for topic, _, log_ns, msg in read_messages(self.path, topics=list(self.topics)):
+            yield log_ns, topic, msg
+
+    def events(self) -> Iterator[Event]:
+        """The file's messages in log-time order, with the /clock events if enabled."""
+        if self.clock_period_ns is None:
+            yield from self._messages()
+            return
+        last = None
+
+        def clock_to(t_ns: int) -> Iterator[Event]:
+            nonlocal last
+            if last is None:
+                last = t_ns
+                yield last, CLOCK_TOPIC, clock_message(last)
+                return
+            while last + self.clock_period_ns < t_ns:
+                last += self.clock_period_ns
+                yield last, CLOCK_TOPIC, clock_message(last)
+            if t_ns > last:
+                last = t_ns
+                yield last, CLOCK_TOPIC, clock_message(last)
+
+        if self.start_ns is not None:
+            yield from clock_to(self.start_ns)
+        for event in self._messages():
+            yield from clock_to(event[0])
+            yield event
+        if self.end_ns is not None:
+            yield from clock_to(self.end_ns)
+
+    def publish(self, event: Event) -> None:
+        _, topic, msg = event
+        (self._clock_pub if topic == CLOCK_TOPIC else self._pubs[topic]).publish(msg)
+
+    def play(self, rate: float = 1.0, loop: bool = False, ok=lambda: True) -> int:
+        """Publish the events paced by log time / ``rate``; return the number published."""
+        if not rate > 0:
+            raise ValueError(f'--rate must be > 0; got {rate}')
+        count = 0
+        for _ in itertools.count() if loop else range(1):
+            wall0 = t0 = None
+            for event in self.events():
+                if not ok():
+                    return count
+                if t0 is None:
+                    wall0, t0 = time.monotonic(), event[0]
+                delay = wall0 + (event[0] - t0) * 1e-9 / rate - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+                self.publish(event)
+                count += 1
+        return count
+
+
+def replay(path: Union[str, Path], rate: float = 1.0, clock_hz: Optional[float] = None,
+           topics: Optional[Sequence[str]] = None, loop: bool = False) -> int:
+    """``memsgyro replay``: play ``path`` on a node named ``memsgyro_replay``; exit status."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    rclpy.init()
+    node = rclpy.create_node('memsgyro_replay')
+    try:
+        player = Replayer(node, path, topics, clock_hz)
+        time.sleep(0.5)  # let subscribers discover the new publishers before the first message
+        count = player.play(rate, loop, ok=rclpy.ok)
+        print(f'memsgyro replay: {count} messages from {path}', flush=True)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0

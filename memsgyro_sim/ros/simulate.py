@@ -1,0 +1,129 @@
+"""``memsgyro simulate ... --out RUN.mcap``: a gyro run recorded like gyro_node, without ROS.
+
+The commands are waveforms (``memsgyro_sim.sim.waveforms`` text forms) evaluated at the
+start of every output period; each change of value becomes a command message on the node's
+command topic (``frame/angular_velocity``, ``frame/linear_acceleration``, ``drive/voltage``,
+``drive/bias``), recorded and applied through the same ``GyroRun`` the node uses, so the
+file has the node's topics, types, QoS and metadata, /diagnostics once per second of sim
+time, and stamps from sim time 0 = 0 ns.  Its ``parameters`` metadata is a gyro_node in
+external time mode that reproduces the run from the recorded commands
+(``memsgyro replay RUN.mcap --clock --topics <command topics>``).
+"""
+
+import math
+from pathlib import Path
+import sys
+from typing import Dict, List, Optional, Tuple
+
+from std_msgs.msg import Float64
+
+from memsgyro_sim.ros.messages import vector3_stamped
+from memsgyro_sim.ros.recording import default_topic_names, RunRecording
+from memsgyro_sim.ros.run import GyroRun
+from memsgyro_sim.sim.waveforms import parse_waveform
+
+__all__ = ['simulate_mcap']
+
+NODE_NAME = 'gyro_node'
+DIAGNOSTICS_PERIOD_S = 1.0
+FRAME_ID = 'imu_link'
+
+
+def _waveforms(args) -> List[Tuple[str, list]]:
+    """[(topic, [waveform per component])] for the commands given on the command line."""
+    out = []
+    for topic, texts in (('frame/angular_velocity', args.frame_rate),
+                         ('frame/linear_acceleration', args.linear_acceleration),
+                         ('drive/voltage', [args.drive_voltage] if args.drive_voltage else None),
+                         ('drive/bias', [args.drive_bias] if args.drive_bias else None)):
+        if texts:
+            out.append((topic, [parse_waveform(t) for t in texts]))
+    return out
+
+
+def _message(topic: str, t_ns: int, values: Tuple[float, ...]):
+    if topic.startswith('frame/'):
+        return vector3_stamped(t_ns, FRAME_ID, values)
+    return Float64(data=float(values[0]))
+
+
+def _node_parameters(args) -> Dict[str, object]:
+    """The gyro_node parameters that replay this run (external mode, commands from topics)."""
+    from memsgyro_sim.ros.gyro_node import SPECS
+    values = {s.name: s.default for s in SPECS}
+    values.update(device=args.device, seed=int(args.seed), output_rate=float(
+        args.output_rate or 0.0), bandwidth=float(args.bandwidth or 0.0),
+        drive_mode=args.drive_mode or '', noise=not args.no_noise, time_mode='external',
+        command_timeout=0.0)
+    return values
+
+
+def simulate_mcap(args) -> int:
+    """Run ``args.duration`` seconds and record ``args.out``; print a summary; exit status."""
+    from memsgyro_sim.cli import print_json, print_table
+    from memsgyro_sim.model.device import device_yaml_text
+    from memsgyro_sim.sim.gyro import GyroSimulator
+    if not (args.duration > 0 and math.isfinite(args.duration)):
+        raise ValueError(f'--duration must be a positive number of seconds, got {args.duration}')
+    if args.seed < 0:
+        raise ValueError(f'--seed must be an integer >= 0, got {args.seed}')
+    streams = _waveforms(args)
+    sim = GyroSimulator(args.device, seed=args.seed, drive_mode=args.drive_mode,
+                        output_rate=args.output_rate, bandwidth=args.bandwidth,
+                        noise=not args.no_noise)
+    out = Path(args.out)
+    params = _node_parameters(args)
+    recording = RunRecording(out, default_topic_names(), source='memsgyro simulate',
+                             node_name=NODE_NAME, sim=sim, device_name=args.device,
+                             device_yaml=device_yaml_text(args.device), seed=args.seed,
+                             parameters=params, start_time_ns=0, overwrite=True)
+    if recording.error:
+        raise ValueError(f'--out {out}: {recording.error}')
+    run = GyroRun(sim, frame_id=FRAME_ID, gravity=params['gravity'],
+                  max_linear_acceleration=params['max_linear_acceleration'],
+                  max_voltage=params['max_voltage'], command_timeout=0.0, on_timeout='hold',
+                  recording=recording)
+    run.start(0)
+    n = int(round(args.duration / sim.output_period))
+    per_diagnostics = max(1, int(round(DIAGNOSTICS_PERIOD_S / sim.output_period)))
+    held: Dict[str, Optional[Tuple[float, ...]]] = {topic: None for topic, _ in streams}
+    rejected: Dict[str, str] = {}
+    rate_sum = 0.0
+    try:
+        for k in range(n):
+            t = k * sim.output_period
+            for topic, waves in streams:
+                values = tuple(float(w(t)) for w in waves)
+                if values != held[topic]:
+                    held[topic] = values
+                    reason = run.command(topic, _message(topic, run.now_ns(), values))
+                    if reason is not None:
+                        rejected.setdefault(topic, f'{values} at t = {t:g} s: {reason}')
+            rate_sum += float(run.advance(1).rate[0])
+            if (k + 1) % per_diagnostics == 0 or k + 1 == n:
+                run.diagnostics(run.health('memsgyro_simulate', args.device, 'fast'))
+    finally:
+        run.close()
+    stats = recording.stats
+    summary = {'device': args.device, 'out': str(out), 'seed': int(args.seed),
+               'samples': run.samples, 'duration_s': float(sim.t),
+               'output_rate_hz': 1.0 / sim.output_period, 'rate_axis': 'xyz'[sim.rate_axis],
+               'mean_rate_rad_s': rate_sum / max(n, 1), 'messages': stats.messages_written,
+               'file_bytes': stats.file_bytes, 'pulled_in': run.pulled_in,
+               'rejected_commands': rejected, 'recorder_error': stats.error}
+    if args.json:
+        print_json(summary)
+    else:
+        print(f'{args.device}: {run.samples} samples over {sim.t:.6g} s '
+              f'({summary["output_rate_hz"]:g} Hz) written to {out}')
+        print_table(('quantity', 'value'), [(k, summary[k]) for k in (
+            'seed', 'rate_axis', 'mean_rate_rad_s', 'messages', 'file_bytes', 'pulled_in')])
+        for topic, text in rejected.items():
+            print(f'rejected on {topic}: {text}')
+    if stats.error:
+        raise ValueError(f'--out {out}: {stats.error}')
+    if run.pulled_in:
+        print('memsgyro simulate: the run ends in pull-in (the proof mass touches an '
+              'electrode)', file=sys.stderr)
+        return 1
+    return 0

@@ -1,0 +1,366 @@
+"""Recording gyro runs to MCAP: independent decoders, rosbag2's schema texts, reproduction by
+replay, signals, and recorder failures.
+
+A short run of the real GyroSimulator (midos_gyro, seed 7) is recorded by gyro_node in
+external time mode, driven in lock-step by a probe.  The file is then read by ``rosbags``
+and ``mcap_ros2`` (independent readers), its schemas are compared with the text rosbag2
+(Jazzy) writes, rebuilt here from the ``.msg`` files found with ament_index as rosbag2
+finds them, and its recorded commands are replayed (memsgyro_sim.ros.replay) into a fresh
+node built from the parameters stored in the file, which must reproduce every output
+message byte for byte.  Signals go to real gyro_node processes.
+"""
+
+import json
+import math
+import os
+from pathlib import Path
+import re
+import shutil
+import signal
+import subprocess
+import time
+import warnings
+
+from ament_index_python.packages import get_package_share_directory
+from conftest import venv_scripts_dir
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import Vector3Stamped
+from mcap.reader import make_reader
+import pytest
+from rclpy.parameter import Parameter
+from ros_helpers import Probe, ros_context
+from sensor_msgs.msg import Imu
+from std_msgs.msg import Float64
+import yaml
+
+import memsgyro_sim
+from memsgyro_sim.cli import main as memsgyro
+from memsgyro_sim.io.reader import (
+    list_topics, read_messages, read_metadata, TruncatedMcapWarning)
+from memsgyro_sim.model.device import device_yaml_text
+from memsgyro_sim.ros.gyro_node import GyroNode
+from memsgyro_sim.ros.replay import Replayer
+
+T0 = 5_000_000_000
+MS = 1_000_000
+N = 80                                     # output samples of the recorded run
+OUTPUTS = ['/imu/data_raw', '/rate', '/quadrature', '/truth/angular_velocity',
+           '/proof_mass/state', '/proof_mass/pose', '/drive/state']
+COMMANDS = ['/frame/angular_velocity', '/frame/linear_acceleration', '/frame/imu',
+            '/drive/voltage', '/drive/bias']
+TYPES = {'/imu/data_raw': 'sensor_msgs/msg/Imu', '/rate': 'geometry_msgs/msg/Vector3Stamped',
+         '/quadrature': 'geometry_msgs/msg/Vector3Stamped',
+         '/truth/angular_velocity': 'geometry_msgs/msg/Vector3Stamped',
+         '/proof_mass/state': 'sensor_msgs/msg/JointState',
+         '/proof_mass/pose': 'geometry_msgs/msg/PoseStamped',
+         '/drive/state': 'sensor_msgs/msg/JointState',
+         '/frame/angular_velocity': 'geometry_msgs/msg/Vector3Stamped',
+         '/frame/linear_acceleration': 'geometry_msgs/msg/Vector3Stamped',
+         '/frame/imu': 'sensor_msgs/msg/Imu', '/drive/voltage': 'std_msgs/msg/Float64',
+         '/drive/bias': 'std_msgs/msg/Float64',
+         '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray'}
+QOS_KEYS = {'history', 'depth', 'reliability', 'durability', 'deadline', 'lifespan',
+            'liveliness', 'liveliness_lease_duration', 'avoid_ros_namespace_conventions'}
+
+
+def vec(x, y=0.0, z=0.0):
+    m = Vector3Stamped()
+    m.vector.x, m.vector.y, m.vector.z = float(x), float(y), float(z)
+    return m
+
+
+def raw_messages(path, topics):
+    """{topic: [(log_time, canonical CDR bytes)]}, read with the mcap library.
+
+    rclpy's serializer leaves the CDR alignment padding uninitialised (it differs from run
+    to run), so the payloads are decoded and re-encoded by rosbags, which zeroes it: equal
+    bytes then mean every field equal bit for bit (NaN payloads included).
+    """
+    from rosbags.typesys import get_typestore, Stores
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    out = {t: [] for t in topics}
+    with open(path, 'rb') as f:
+        for schema, channel, message in make_reader(f).iter_messages(topics=topics):
+            msg = typestore.deserialize_cdr(bytes(message.data), schema.name)
+            out[channel.topic].append((message.log_time,
+                                       bytes(typestore.serialize_cdr(msg, schema.name))))
+    return out
+
+
+def drive_recorded_run(ctx, path):
+    """The scripted run: rate steps, a rejected NaN, a drive set-point, an acceleration.
+
+    /diagnostics only once, at the end (its period is set beyond the run's wall time).
+    """
+    node = GyroNode(context=ctx, parameter_overrides=[
+        Parameter(k, value=v) for k, v in dict(
+            time_mode='external', seed=7, record=str(path),
+            diagnostics_period=3600.0).items()])
+    probe = Probe(ctx, node)
+    probe.clock(T0)
+    probe.send('frame/angular_velocity', vec(1.0))
+    probe.send('drive/voltage', Float64(data=4.0))
+    probe.clock(T0 + 30 * MS)
+    probe.send('frame/angular_velocity', vec(float('nan')))
+    probe.send('frame/angular_velocity', vec(-2.0))
+    probe.clock(T0 + 60 * MS)
+    probe.send('frame/linear_acceleration', vec(0.0, 0.0, 1.0))
+    probe.clock(T0 + N * MS)
+    node.publish_diagnostics()
+    probe.close()
+    node.close()
+    node.destroy_node()
+
+
+@pytest.fixture(scope='module')
+def recorded(tmp_path_factory):
+    path = tmp_path_factory.mktemp('rec') / 'run.mcap'
+    with ros_context() as ctx:
+        drive_recorded_run(ctx, path)
+    return path
+
+
+# ------------------------------------------------------------------ independent decoders
+
+def test_rosbags_decodes_every_message(recorded):
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import get_typestore, Stores
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    counts = {t: 0 for t in TYPES}
+    imu_x = []
+    with Reader(recorded) as reader:
+        assert {c.topic: c.msgtype for c in reader.connections} == TYPES
+        for conn in reader.connections:
+            (qos,) = conn.ext.offered_qos_profiles
+            assert qos.reliability.name == 'RELIABLE' and qos.history.name == 'KEEP_LAST'
+            assert qos.depth == (1 if conn.topic == '/diagnostics' else 10)
+        for conn, timestamp, raw in reader.messages():
+            msg = typestore.deserialize_cdr(raw, conn.msgtype)
+            counts[conn.topic] += 1
+            if conn.topic == '/imu/data_raw':
+                assert timestamp == T0 + len(imu_x) * MS + MS
+                assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == divmod(
+                    timestamp, 10 ** 9)
+                imu_x.append(msg.angular_velocity.x)
+    assert counts == {**{t: N for t in OUTPUTS}, '/frame/angular_velocity': 3,
+                      '/frame/linear_acceleration': 1, '/frame/imu': 0, '/drive/voltage': 1,
+                      '/drive/bias': 0, '/diagnostics': 1}
+    ours = [m.angular_velocity.x for t, _, _, m in read_messages(recorded, '/imu/data_raw')]
+    assert imu_x == ours and all(math.isfinite(x) for x in ours)
+
+
+def test_mcap_ros2_decodes_every_message(recorded):
+    from mcap_ros2.reader import read_ros2_messages
+    counts = {t: 0 for t in TYPES}
+    for item in read_ros2_messages(str(recorded)):
+        assert item.schema.name == TYPES[item.channel.topic]
+        assert item.publish_time_ns == item.log_time_ns
+        counts[item.channel.topic] += 1
+        if item.channel.topic == '/frame/angular_velocity':
+            assert counts[item.channel.topic] != 2 or math.isnan(item.ros_msg.vector.x)
+    assert all(counts[t] == N for t in OUTPUTS)
+    assert counts['/frame/angular_velocity'] == 3
+
+
+# ------------------------------------------------------------------------ rosbag2 format
+
+_FIELD_TYPE = re.compile(r'(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+')
+_PRIMITIVES = {'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8', 'int16',
+               'uint16', 'int32', 'uint32', 'int64', 'uint64', 'string'}
+
+
+def _msg_file(type_name, ext):
+    pkg, name = type_name.split('/')[0], type_name.split('/')[-1]
+    return Path(get_package_share_directory(pkg)) / 'msg' / (name + ext)
+
+
+def rosbag2_definition(root):
+    """rosbag2 Jazzy's schema text (rosbag2_cpp LocalMessageDefinitionSource, ros2-jazzy.md
+    5.2): the .msg verbatim, then each dependency once, depth first in sorted order, after
+    80 '=' and 'MSG: <type as written>'."""
+    seen = set()
+
+    def expand(type_name):
+        text = _msg_file(type_name, '.msg').read_bytes().decode()
+        pkg = type_name.split('/')[0]
+        deps = sorted({t if '/' in t else f'{pkg}/{t}' for t in _FIELD_TYPE.findall(text)
+                       if t not in _PRIMITIVES})
+        for dep in deps:
+            if dep not in seen:
+                seen.add(dep)
+                text += '\n' + '=' * 80 + '\nMSG: ' + dep + '\n' + expand(dep)
+        return text
+    return expand(root)
+
+
+def test_schemas_channels_and_summary_are_rosbag2s(recorded):
+    with open(recorded, 'rb') as f:
+        reader = make_reader(f)
+        header = reader.get_header()
+        summary = reader.get_summary()
+    assert header.profile == 'ros2'
+    for schema in summary.schemas.values():
+        assert schema.encoding == 'ros2msg'
+        assert schema.data.decode() == rosbag2_definition(schema.name), schema.name
+    for channel in summary.channels.values():
+        assert channel.message_encoding == 'cdr'
+        (qos,) = yaml.safe_load(channel.metadata['offered_qos_profiles'])
+        assert set(qos) == QOS_KEYS
+        hashes = json.loads(_msg_file(TYPES[channel.topic], '.json').read_text())
+        assert channel.metadata['topic_type_hash'] == hashes['type_hashes'][0]['hash_string']
+    stats = summary.statistics
+    assert stats.message_count == sum(stats.channel_message_counts.values()) == 7 * N + 6
+    assert {c.compression for c in summary.chunk_indexes} == {'zstd'}
+    assert 'rosbag2' in read_metadata(recorded)
+
+
+def test_metadata_reproduces_the_run_from_the_file(recorded, tmp_path):
+    meta = read_metadata(recorded)
+    run = meta['memsgyro_sim']
+    assert run['version'] == memsgyro_sim.__version__
+    assert (run['seed'], run['device'], run['source']) == ('7', 'midos_gyro', 'gyro_node')
+    assert run['start_time_ns'] == str(T0)
+    assert (run['rate_axis'], float(run['output_rate'])) == ('0', 1000.0)
+    assert meta['device']['yaml'] == device_yaml_text('midos_gyro')
+    params = tmp_path / 'params.yaml'
+    params.write_text(meta['parameters']['params_file'])
+    with ros_context() as ctx:
+        node = GyroNode(context=ctx, cli_args=['--ros-args', '--params-file', str(params),
+                                               '-p', "record:=''"])
+        assert node.get_parameter('seed').value == 7
+        assert node.get_parameter('time_mode').value == 'external'
+        assert list(node.get_parameter('gravity').value) == [0.0, 0.0, -9.80665]
+        node.destroy_node()
+
+
+# ------------------------------------------------------------------------ reproduction
+
+def replay_into_fresh_node(path, out):
+    """Replay the commands of ``path`` with /clock into a node made from its parameters."""
+    params = out.with_suffix('.params.yaml')
+    params.write_text(read_metadata(path)['parameters']['params_file'])
+    with ros_context() as ctx:
+        node = GyroNode(context=ctx, cli_args=['--ros-args', '--params-file', str(params),
+                                               '-p', f'record:={out}'])
+        probe = Probe(ctx, node)
+        player = Replayer(probe.probe, path, topics=COMMANDS, clock_hz=100.0)
+        probe.spin_until(lambda: all(p.get_subscription_count() for p in [
+            player._clock_pub, *player._pubs.values()]), what='replay subscribers')
+        for event in player.events():
+            before = node.received
+            player.publish(event)
+            probe.spin_until(lambda: node.received > before, what=f'{event[1]} delivered')
+        probe.close()
+        node.close()
+        node.destroy_node()
+
+
+def test_replayed_commands_reproduce_the_outputs_bit_for_bit(recorded, tmp_path):
+    again = tmp_path / 'again.mcap'
+    replay_into_fresh_node(recorded, again)
+    original, replayed = raw_messages(recorded, OUTPUTS), raw_messages(again, OUTPUTS)
+    for topic in OUTPUTS:
+        assert len(original[topic]) == N, topic
+        assert replayed[topic] == original[topic], topic
+
+
+def test_simulate_writes_the_node_topics_and_replays_into_the_node(tmp_path, capsys):
+    sim_file = tmp_path / 'sim.mcap'
+    assert memsgyro(['simulate', '--duration', '0.05', '--frame-rate', 'step:0:1.5:0.02', '0',
+                     '0', '--drive-voltage', '4', '--seed', '3', '--out', str(sim_file),
+                     '--json']) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary['samples'] == 50 and summary['recorder_error'] is None
+    assert list_topics(sim_file) == TYPES
+    assert read_metadata(sim_file)['memsgyro_sim']['source'] == 'memsgyro simulate'
+    commands = raw_messages(sim_file, ['/frame/angular_velocity', '/drive/voltage'])
+    # The step waveform changes once (0 -> 1.5 at 20 ms): two frame-rate commands.
+    assert [t for t, _ in commands['/frame/angular_velocity']] == [1, 20 * MS]
+    again = tmp_path / 'again.mcap'
+    replay_into_fresh_node(sim_file, again)
+    original, replayed = raw_messages(sim_file, OUTPUTS), raw_messages(again, OUTPUTS)
+    for topic in OUTPUTS:
+        assert len(original[topic]) == 50 and replayed[topic] == original[topic], topic
+
+
+# ---------------------------------------------------------------------------- failures
+
+@pytest.mark.parametrize('record, overwrite, text', [
+    ('{tmp}/no/such/dir/run.mcap', False, 'No such file'),
+    ('/dev/full', True, 'No space left'),
+])
+def test_recorder_failure_is_diagnosed_and_publishing_continues(tmp_path, record, overwrite,
+                                                                text):
+    with ros_context() as ctx:
+        node = GyroNode(context=ctx, parameter_overrides=[
+            Parameter('time_mode', value='external'),
+            Parameter('record', value=record.format(tmp=tmp_path)),
+            Parameter('record_overwrite', value=overwrite)])
+        probe = Probe(ctx, node)
+        probe.subscribe('imu/data_raw', Imu)
+        probe.clock(T0)
+        probe.clock(T0 + 5 * MS)
+        assert len(probe.wait_for('imu/data_raw', 5)) == 5
+        arr = node.publish_diagnostics()
+        (rec,) = [s for s in arr.status if s.name.endswith(': recorder')]
+        assert rec.level == DiagnosticStatus.ERROR and text in rec.message, rec.message
+        probe.close()
+        node.close()
+        node.destroy_node()
+
+
+# ----------------------------------------------------------------------------- signals
+
+def _start_node(path):
+    exe = shutil.which('gyro_node', path=venv_scripts_dir())
+    assert exe, 'gyro_node console script missing; run make setup'
+    return subprocess.Popen(
+        [exe, '--ros-args', '-p', 'time_mode:=fast', '-p', f'record:={path}'],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=dict(os.environ))
+
+
+def _imu_count(path):
+    with warnings.catch_warnings():
+        warnings.simplefilter('ignore')
+        try:
+            return sum(1 for _ in read_messages(path, '/imu/data_raw'))
+        except (OSError, ValueError):
+            return 0
+
+
+def test_sigint_and_sigterm_finish_the_file_sigkill_leaves_a_readable_one(tmp_path):
+    runs = {sig: (tmp_path / f'{sig.name}.mcap') for sig in (signal.SIGINT, signal.SIGTERM,
+                                                             signal.SIGKILL)}
+    procs = {sig: _start_node(path) for sig, path in runs.items()}
+    try:
+        # Wait until each file has a flushed chunk of output messages (at most 1 s after
+        # the messages, the recorder's flush interval).
+        end = time.monotonic() + 120
+        waiting = set(runs)
+        while waiting and time.monotonic() < end:
+            for sig in list(waiting):
+                assert procs[sig].poll() is None, procs[sig].stdout.read().decode()
+                if _imu_count(runs[sig]) > 0:
+                    procs[sig].send_signal(sig)
+                    waiting.discard(sig)
+            time.sleep(0.2)
+        assert not waiting, f'no data recorded within 120 s for {waiting}'
+        codes = {sig: p.wait(timeout=60) for sig, p in procs.items()}
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.kill()
+    assert codes == {signal.SIGINT: 0, signal.SIGTERM: 0, signal.SIGKILL: -signal.SIGKILL}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        with open(runs[sig], 'rb') as f:
+            summary = make_reader(f).get_summary()
+        assert summary is not None and summary.statistics.message_count > 0, sig.name
+        assert 'rosbag2' in read_metadata(runs[sig]), sig.name
+        with warnings.catch_warnings():
+            warnings.simplefilter('error', TruncatedMcapWarning)
+            stamps = [log for _, _, log, _ in read_messages(runs[sig], '/imu/data_raw')]
+        assert stamps == [k * MS for k in range(1, len(stamps) + 1)], sig.name
+    with pytest.warns(TruncatedMcapWarning):
+        stamps = [log for _, _, log, _ in read_messages(runs[signal.SIGKILL], '/imu/data_raw')]
+    assert stamps and stamps == [k * MS for k in range(1, len(stamps) + 1)]
+    assert read_metadata(runs[signal.SIGKILL])['memsgyro_sim']['seed'] == '0'
