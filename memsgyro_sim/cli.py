@@ -9,9 +9,15 @@ line to stderr and exits with status 2; a run that ends in pull-in exits with st
     memsgyro pullin [--device D] --electrode NAME [--method static|dynamic] [--json]
     memsgyro simulate [--device D] --duration S [--voltage SOURCE=WAVEFORM ...]
                       [--frame-rate WX WY WZ] [--dt S] --out FILE.npz|FILE.csv [--json]
+    memsgyro simulate ... --out RUN.mcap   (gyro_node's topics, no ROS graph; ros/cli_commands.py)
+    memsgyro replay FILE.mcap [--rate X] [--clock [HZ]] [--topics T ...] [--loop]
     memsgyro decay [--device D] [--voltage V] [--json]
     memsgyro mdr [--device D] [--bandwidth HZ] [--sense-bias V] [--json]
                  [--sweep KEY [--span LOW HIGH] [--points N] [--plot FILE.png]]
+    memsgyro analyze RUN.mcap|BAG_DIR [--topic T] [--axis x|y|z] [--bandwidth HZ] [--settle S]
+                     [--plot DIR] [--kalibr IMU.yaml] [--json]
+    memsgyro sweep [--device D] --param KEY=RANGE ... [--samples N] [--metric NAME ...]
+                   [--workers N | --scheduler ADDRESS] --out DIR.parquet [--plot FILE.png] [--json]
     memsgyro device-format
     memsgyro demo
 
@@ -27,6 +33,8 @@ import math
 import sys
 from pathlib import Path
 from typing import Callable, Optional, Sequence, TextIO
+
+from memsgyro_sim.ros import cli_commands as ros_cli
 
 DEFAULT_DEVICE = 'midos_gyro'
 DECAY_DEVICE = 'torsion_resonator'
@@ -253,6 +261,8 @@ def _writer(out: str) -> Callable:
 
 
 def cmd_simulate(args) -> int:
+    if ros_cli.is_mcap_run(args):
+        return ros_cli.run_simulate_mcap(args)
     import numpy as np
 
     from memsgyro_sim.sim.inputs import Inputs
@@ -318,6 +328,43 @@ def cmd_decay(args) -> int:
     return 0
 
 
+def cmd_analyze(args) -> int:
+    """Noise terms, bias, scale factor and MDR of a recorded run (run_analysis.py)."""
+    import warnings
+
+    from memsgyro_sim.analysis.recorded_run import load_recorded_run
+    from memsgyro_sim.analysis.run_analysis import analyze_run
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter('always')
+        result = analyze_run(load_recorded_run(args.run, args.topic, args.axis),
+                             args.bandwidth, args.settle)
+    issues = list(dict.fromkeys(str(w.message) for w in caught
+                                if issubclass(w.category, (UserWarning, RuntimeWarning))))
+    kalibr = result.kalibr_yaml() if args.kalibr else None
+    if args.plot:
+        result.plot(Path(args.plot))
+    for text in issues:
+        print(f'memsgyro analyze: warning: {text}', file=sys.stderr)
+    report = {**result.to_dict(), 'warnings': issues}
+    if args.json:
+        print_json(report)
+    else:
+        headers, rows = result.table()
+        print_table(headers, rows, title=f'{report["file"]}: {report["topic"]} axis '
+                    f'{report["axis"]} (truth: {report["truth_topic"] or "none"})')
+        for note in report['notes']:
+            print(f'note: {note}')
+    if kalibr is not None:
+        Path(args.kalibr).write_text(kalibr)
+    return 0
+
+
+def cmd_sweep(args) -> int:
+    """Grid or Monte-Carlo sweep over device key paths on Dask (analysis/sweep_cli.py)."""
+    from memsgyro_sim.analysis.sweep_cli import run
+    return run(args)
+
+
 def cmd_device_format(args) -> int:
     try:
         from memsgyro_sim.model.device_docs import device_format_markdown
@@ -377,7 +424,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument('--sample-every', type=int, default=1, metavar='N',
                    help='keep every N-th step (default 1)')
     s.add_argument('--out', required=True,
-                   help=f'output file; type by suffix: {", ".join(sorted(TIMESERIES_WRITERS))}')
+                   help='output file; type by suffix: '
+                        f'{", ".join(sorted([*TIMESERIES_WRITERS, ros_cli.MCAP_SUFFIX]))}')
+    ros_cli.add_simulate_mcap_arguments(s)
 
     s = add('decay', cmd_decay, 'the seed paper\'s decay experiment (20 Hz, 45 %% square wave '
                                 'kick, ring-down) against the paper', device_default=DECAY_DEVICE)
@@ -398,6 +447,28 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument('--points', type=int, help='points of --sweep (default 21)')
     s.add_argument('--plot', metavar='FILE.png', help='plot of --sweep: normalised MDR against '
                    'the relative change (the seed paper\'s Fig. 6)')
+
+    s = add('analyze', cmd_analyze, 'Allan deviation, ARW, bias instability, rate random '
+            'walk, bias, scale factor and MDR of a recorded run', device_default=None)
+    s.add_argument('run', metavar='RUN', help='recorded run: an .mcap file or a rosbag2 '
+                   'directory with metadata.yaml')
+    s.add_argument('--topic', help='rate topic (Imu or Vector3Stamped); default: the only one')
+    s.add_argument('--axis', choices=('x', 'y', 'z'), help='sensitive axis; default: the '
+                   'one with a finite variance and varying samples')
+    s.add_argument('--bandwidth', type=float, default=10.0, metavar='HZ',
+                   help='bandwidth for the MDR [Hz] (default 10)')
+    s.add_argument('--settle', type=float, metavar='S', help='seconds dropped after each '
+                   'truth step (default: the first half of each plateau)')
+    s.add_argument('--plot', metavar='DIR', help='write allan.png and rate_vs_truth.png here')
+    s.add_argument('--kalibr', metavar='IMU_YAML', help='write Kalibr imu.yaml here')
+
+    from memsgyro_sim.analysis.sweep_cli import add_arguments as add_sweep_arguments
+    add_sweep_arguments(add('sweep', cmd_sweep, 'grid sweep or Monte-Carlo study of metrics '
+                            'over device key paths, on Dask; resumable parquet output'))
+
+    ros_cli.add_replay_arguments(add('replay', ros_cli.run_replay, 'publish a recorded run onto '
+                                     'the ROS graph with its timing', device_default=None,
+                                     json_flag=False))
 
     add('device-format', cmd_device_format, 'print the device file format (Markdown)',
         device_default=None, json_flag=False)
