@@ -109,7 +109,7 @@ def test_profile_files_csv_and_yaml(tmp_path):
         profile = make_profile(params(profile='file', profile_file=str(path)))
         assert profile(1.0) == pytest.approx([0.5, -0.5, 0.25])
     demo = load_table(config_dir() / 'profiles' / 'demo_steps.yaml', 'previous')
-    assert list(demo.t) == [0.0, 0.4, 1.0, 1.6, 2.2]
+    assert list(demo.t) == [0.0, 0.3, 0.8, 1.3, 1.8]
 
 
 @pytest.mark.parametrize('name, text, words', [

@@ -9,6 +9,7 @@ file, REP 145 / sensor_msgs comments, the GyroSimulator contract (its ``rate_var
 """
 
 import math
+from pathlib import Path
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -213,6 +214,13 @@ def test_params_file_loads_and_lists_the_defaults(ctx):
         else:
             assert value == spec.default == listed[spec.name], spec.name
     node.destroy_node()
+
+
+def test_docs_list_every_parameter():
+    from memsgyro_sim.ros.rate_table import SPECS as TABLE_SPECS
+    text = (Path(__file__).resolve().parent.parent / 'docs' / 'ros-interface.md').read_text()
+    missing = [s.name for s in SPECS + TABLE_SPECS if f'`{s.name}`' not in text]
+    assert not missing, f'docs/ros-interface.md does not list {missing}'
 
 
 def test_runtime_parameter_changes_are_validated(ctx):
