@@ -17,20 +17,18 @@ in docs/ros-interface.md.  In short:
 """
 
 import math
-import sys
 import time
 from typing import List, Optional
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
-import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from memsgyro_sim.ros.commands import ON_TIMEOUT
+from memsgyro_sim.ros.entry import run_node, spin_until_done
 from memsgyro_sim.ros.messages import (
     clock_message, CLOCK_QOS, COMMAND_QOS, COMMAND_TOPICS, DIAGNOSTICS_QOS, DIAGNOSTICS_TOPIC,
     ns_from_time, OUTPUT_QOS, OUTPUT_TOPICS)
@@ -354,23 +352,11 @@ class GyroNode(Node):
             self._run.close()
 
 
+def _run(node: GyroNode) -> None:
+    spin_until_done(node)
+    node.publish_diagnostics()   # the final state, also into the recording
+
+
 def main(args=None) -> int:
     """Entry point of ``ros2 run memsgyro_sim gyro_node``."""
-    rclpy.init(args=args)
-    try:
-        node = GyroNode()
-    except ParameterError as exc:
-        print(f'gyro_node: error: {exc}', file=sys.stderr, flush=True)
-        rclpy.try_shutdown()
-        return 2
-    try:
-        while rclpy.ok() and not node.done:
-            rclpy.spin_once(node, timeout_sec=0.1)
-        node.publish_diagnostics()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.close()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node('gyro_node', GyroNode, _run, args)

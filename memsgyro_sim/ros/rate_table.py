@@ -12,17 +12,15 @@ does not make a valid profile is rejected and the running profile is kept.
         -p step_rates:="[0.0, 1.0, -1.0]" -p step_dwell:=0.5 -p use_sim_time:=true
 """
 
-import sys
 from typing import List, Optional
 
 from geometry_msgs.msg import Vector3Stamped
 from rcl_interfaces.msg import SetParametersResult
-import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from memsgyro_sim.ros.entry import run_node, spin_until_done
 from memsgyro_sim.ros.messages import COMMAND_QOS, vector3_stamped
 from memsgyro_sim.ros.parameters import (
     check_choices, declare_parameters, parameter_values, ParameterError, ParameterSpec)
@@ -118,19 +116,4 @@ class RateTable(Node):
 
 def main(args=None) -> int:
     """Entry point of ``ros2 run memsgyro_sim rate_table``."""
-    rclpy.init(args=args)
-    try:
-        node = RateTable()
-    except ParameterError as exc:
-        print(f'rate_table: error: {exc}', file=sys.stderr, flush=True)
-        rclpy.try_shutdown()
-        return 2
-    try:
-        while rclpy.ok() and not node.done:
-            rclpy.spin_once(node, timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node('rate_table', RateTable, spin_until_done, args)

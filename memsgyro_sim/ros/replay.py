@@ -151,19 +151,26 @@ class Replayer:
 
 def replay(path: Union[str, Path], rate: float = 1.0, clock_hz: Optional[float] = None,
            topics: Optional[Sequence[str]] = None, loop: bool = False) -> int:
-    """``memsgyro replay``: play ``path`` on a node named ``memsgyro_replay``; exit status."""
+    """``memsgyro replay``: play ``path`` on a node named ``memsgyro_replay``; exit status.
+
+    A bad ``topics``, ``clock_hz`` or ``rate`` raises ``ValueError`` naming the option.
+    """
     import rclpy
-    from rclpy.executors import ExternalShutdownException
-    rclpy.init()
-    node = rclpy.create_node('memsgyro_replay')
-    try:
-        player = Replayer(node, path, topics, clock_hz)
+    from memsgyro_sim.ros.entry import run_node
+    players = []
+
+    def make_node():
+        node = rclpy.create_node('memsgyro_replay')
+        try:
+            players.append(Replayer(node, path, topics, clock_hz))
+        except BaseException:
+            node.destroy_node()
+            raise
+        return node
+
+    def run(node) -> None:
         time.sleep(0.5)  # let subscribers discover the new publishers before the first message
-        count = player.play(rate, loop, ok=rclpy.ok)
+        count = players[0].play(rate, loop, ok=lambda: rclpy.ok(context=node.context))
         print(f'memsgyro replay: {count} messages from {path}', flush=True)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+
+    return run_node('memsgyro replay', make_node, run)

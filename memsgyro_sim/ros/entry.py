@@ -1,0 +1,50 @@
+"""The common ``main()`` of the ROS executables: init, build the node, run, always clean up.
+
+In Jazzy both SIGINT and SIGTERM make rclpy raise ``ExternalShutdownException`` (or
+``KeyboardInterrupt``) out of the spin; either ends the run normally, and the node's
+``close()`` (if it has one: the gyro finishes its MCAP file there) runs in ``finally``.
+A ``ParameterError`` while building the node is one line on stderr and exit status 2.
+"""
+
+import sys
+from typing import Callable, List, Optional
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+
+from memsgyro_sim.ros.parameters import ParameterError
+
+__all__ = ['run_node', 'spin_until_done']
+
+
+def spin_until_done(node: Node) -> None:
+    """Spin ``node`` until the context shuts down or ``node.done`` turns True."""
+    while rclpy.ok(context=node.context) and not node.done:
+        rclpy.spin_once(node, timeout_sec=0.1)
+
+
+def run_node(name: str, make_node: Callable[[], Node], run: Callable[[Node], None],
+             args: Optional[List[str]] = None) -> int:
+    """``rclpy.init(args)``, ``node = make_node()``, ``run(node)``; return the exit status."""
+    rclpy.init(args=args)
+    try:
+        node = make_node()
+    except ParameterError as exc:
+        print(f'{name}: error: {exc}', file=sys.stderr, flush=True)
+        rclpy.try_shutdown()
+        return 2
+    except BaseException:
+        rclpy.try_shutdown()
+        raise
+    try:
+        run(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        close = getattr(node, 'close', None)
+        if close is not None:
+            close()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
