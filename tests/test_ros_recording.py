@@ -133,7 +133,8 @@ def test_rosbags_decodes_every_message(recorded):
         for conn in reader.connections:
             (qos,) = conn.ext.offered_qos_profiles
             assert qos.reliability.name == 'RELIABLE' and qos.history.name == 'KEEP_LAST'
-            assert qos.depth == (1 if conn.topic == '/diagnostics' else 10)
+            depth = {'/diagnostics': 1, **{t: 10 for t in COMMANDS}}.get(conn.topic, 100)
+            assert qos.depth == depth, conn.topic
         for conn, timestamp, raw in reader.messages():
             msg = typestore.deserialize_cdr(raw, conn.msgtype)
             counts[conn.topic] += 1
@@ -244,8 +245,7 @@ def replay_into_fresh_node(path, out):
                                                '-p', f'record:={out}'])
         probe = Probe(ctx, node)
         player = Replayer(probe.probe, path, topics=COMMANDS, clock_hz=100.0)
-        probe.spin_until(lambda: all(p.get_subscription_count() for p in [
-            player._clock_pub, *player._pubs.values()]), what='replay subscribers')
+        probe.spin_until(player.matched, what='replay subscribers')
         for event in player.events():
             before = node.received
             player.publish(event)

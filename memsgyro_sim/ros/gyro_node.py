@@ -143,6 +143,8 @@ class GyroNode(Node):
             max_linear_acceleration=p['max_linear_acceleration'], max_voltage=p['max_voltage'],
             command_timeout=p['command_timeout'], on_timeout=p['on_timeout'],
             recording=recording)
+        self._recorder_error_logged = False
+        self._log_recorder_error()
         for name in ('drive_voltage', 'drive_bias'):
             if not math.isnan(p[name]):
                 self._set_point(name, p[name])
@@ -183,10 +185,15 @@ class GyroNode(Node):
             device_name=p['device'], device_yaml=device_yaml_text(p['device']),
             seed=p['seed'], parameters=parameter_values(self, SPECS), start_time_ns=None,
             overwrite=p['record_overwrite'])
-        if recording.error:
+        return recording
+
+    def _log_recorder_error(self) -> None:
+        """Log the recorder's first error once (at open, or a full disk later)."""
+        recording = self._run.recording
+        if recording is not None and recording.error and not self._recorder_error_logged:
+            self._recorder_error_logged = True
             self.get_logger().error(f'recording failed: {recording.error}; publishing '
                                     'continues')
-        return recording
 
     # --- parameters --------------------------------------------------------------------------
 
@@ -318,6 +325,7 @@ class GyroNode(Node):
                                     'is held')
         elif pulled and not run.pulled_in:
             self.get_logger().info('pull-in released')
+        self._log_recorder_error()
         if duration > 0 and run.sim.t >= duration - 0.5 * self._period:
             self.done = True
 

@@ -40,11 +40,15 @@ __all__ = [
     'vector3_stamped', 'vector_from_vector3',
 ]
 
-OUTPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+OUTPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
-"""Reliable, so both reliable and sensor-data (best-effort) subscribers connect."""
-COMMAND_QOS = OUTPUT_QOS
+"""Reliable, so both reliable and sensor-data (best-effort) subscribers connect.  Depth 100:
+one loop step may publish up to 0.1 s of samples at once (realtime catch-up, an external
+/clock step), which a keep-last-10 writer would overwrite before a busy reader got them."""
+COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
 DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                              reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.VOLATILE)

@@ -3,7 +3,7 @@
 What ``ros2 bag play`` does on a full install, for installs without rosbag2.  Messages are
 read with ``memsgyro_sim.io.reader`` (finished or truncated ``.mcap`` files, rosbag2
 directories) in log-time order and published on their recorded topic names, reliable,
-keep-last 10 (a reliable publisher serves reliable and best-effort subscribers), paced so
+keep-last 100 (a reliable publisher serves reliable and best-effort subscribers), paced so
 that log time advances ``rate`` times as fast as the wall clock.
 
 ``--clock HZ`` also publishes ``/clock`` (rosgraph_msgs/Clock) in log time: at the start,
@@ -124,6 +124,11 @@ class Replayer:
             yield event
         if self.end_ns is not None:
             yield from clock_to(self.end_ns)
+
+    def matched(self) -> bool:
+        """True once every publisher (/clock included) has at least one subscriber."""
+        pubs = list(self._pubs.values()) + ([self._clock_pub] if self._clock_pub else [])
+        return all(p.get_subscription_count() > 0 for p in pubs)
 
     def publish(self, event: Event) -> None:
         _, topic, msg = event
