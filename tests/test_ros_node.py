@@ -302,6 +302,10 @@ def test_non_finite_and_absurd_commands_are_rejected_and_counted(ctx):
     probe.send('frame/imu', imu)
     assert list(sim.commands['frame_rate']) == [0.5, 0.0, 0.0]
     assert list(sim.commands['specific_force']) == [0.0, 0.0, 4.0]
+    imu.angular_velocity_covariance[0] = 0.0          # now reported: both parts drive
+    probe.send('frame/imu', imu)
+    assert list(sim.commands['frame_rate']) == [3.0, 0.0, 0.0]
+    assert list(sim.commands['specific_force']) == [0.0, 0.0, 4.0]
 
     probe.clock(T0 + 10 * MS)
     assert all(math.isfinite(m.angular_velocity.x) for m in probe.wait_for('imu/data_raw', 10))
@@ -310,7 +314,7 @@ def test_non_finite_and_absurd_commands_are_rejected_and_counted(ctx):
     assert cmd_status.level == DiagnosticStatus.WARN
     assert '8 commands rejected' in cmd_status.message
     assert values['frame/angular_velocity non_finite'] == '2'
-    assert values['frame/imu accepted'] == '1'
+    assert values['frame/imu accepted'] == '2'
     again, _ = status(node.publish_diagnostics(), 'commands')
     assert again.level == DiagnosticStatus.OK, 'the warning is for new rejections'
     probe.close()
