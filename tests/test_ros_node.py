@@ -25,7 +25,6 @@ from std_msgs.msg import Float64
 import yaml
 
 from memsgyro_sim.config_files import config_dir
-from memsgyro_sim.model.kinematics import rotation_matrix
 from memsgyro_sim.ros.gyro_node import GyroNode, SPECS
 from memsgyro_sim.ros.parameters import ParameterError
 
@@ -65,6 +64,16 @@ def quat_to_matrix(x, y, z, w):
         [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
         [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
         [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def cardan_matrix(t1, t2, t3):
+    """A_Fm = Rx(t1) Ry(t2) Rz(t3), body to frame: the model's Cardan x-y-z convention
+    (memsgyro_sim.model.kinematics, Wittenburg 1977), from the elementary rotations."""
+    c, s = np.cos, np.sin
+    rx = np.array([[1, 0, 0], [0, c(t1), -s(t1)], [0, s(t1), c(t1)]])
+    ry = np.array([[c(t2), 0, s(t2)], [0, 1, 0], [-s(t2), 0, c(t2)]])
+    rz = np.array([[c(t3), -s(t3), 0], [s(t3), c(t3), 0], [0, 0, 1]])
+    return rx @ ry @ rz
 
 
 def stamp_ns(msg):
@@ -124,7 +133,7 @@ def test_outputs_stamps_and_rep145_conventions(ctx):
         assert [p.x, p.y, p.z] == list(state.position[3:])
         q = pose.pose.orientation
         assert np.allclose(quat_to_matrix(q.x, q.y, q.z, q.w),
-                           rotation_matrix(np.array(state.position[:3])), atol=1e-12)
+                           cardan_matrix(*state.position[:3]), atol=1e-12)
     # The drive vibrates (z, the drive coordinate of midos_gyro, moves by ~1 um).
     z = [s.position[5] for s in states]
     assert 1e-7 < np.ptp(z) < 1e-5
@@ -134,6 +143,24 @@ def test_outputs_stamps_and_rep145_conventions(ctx):
         assert 1e3 < d.position[1] < 3e3     # Hz: midos drive mode z at 1.992 kHz
     probe.close()
     node.destroy_node()
+
+
+def test_pose_orientation_is_the_cardan_rotation_at_large_angles():
+    # The proof mass turns by ~1e-8 rad, where the order of the rotations is a second-order
+    # effect; at these angles a wrong order or sign would be off by ~0.1.
+    from memsgyro_sim.ros.messages import OutputMessages
+    from memsgyro_sim.sim.gyro import GyroSamples
+    samples = GyroSamples.empty(2)
+    samples.position[:, :3] = [[0.3, -0.2, 0.5], [-1.0, 0.7, 2.0]]
+    samples.position[:, 3:] = [[1e-6, 2e-6, -3e-6], [0.0, 0.0, 0.0]]
+    out = OutputMessages('imu_link', 0, 1e-4, 1e4, DOF)
+    for i, (_, group) in enumerate(out.messages(samples, [MS, 2 * MS])):
+        pose = dict(group)['proof_mass/pose'].pose
+        q = pose.orientation
+        assert np.allclose(quat_to_matrix(q.x, q.y, q.z, q.w),
+                           cardan_matrix(*samples.position[i, :3]), atol=1e-12)
+        assert [pose.position.x, pose.position.y, pose.position.z] == list(
+            samples.position[i, 3:])
 
 
 def test_fast_mode_waits_for_a_command_then_runs_publishing_clock(ctx):
