@@ -52,7 +52,6 @@ setup(
     maintainer_email='memsgyro-sim@users.noreply.github.com',
     description='Physics-based virtual MEMS vibratory gyroscope for ROS 2 Jazzy',
     license='Apache-2.0',
-    tests_require=['pytest'],
     extras_require={'test': ['pytest']},
     entry_points={
         'console_scripts': [
