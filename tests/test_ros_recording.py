@@ -312,11 +312,17 @@ def test_recorder_failure_is_diagnosed_and_publishing_continues(tmp_path, record
 # ----------------------------------------------------------------------------- signals
 
 def _start_node(path):
+    """gyro_node recording to ``path``; its output goes to ``path`` with suffix .log."""
     exe = shutil.which('gyro_node', path=venv_scripts_dir())
     assert exe, 'gyro_node console script missing; run make setup'
-    return subprocess.Popen(
-        [exe, '--ros-args', '-p', 'time_mode:=fast', '-p', f'record:={path}'],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=dict(os.environ))
+    with open(path.with_suffix('.log'), 'wb') as log:
+        return subprocess.Popen(
+            [exe, '--ros-args', '-p', 'time_mode:=fast', '-p', f'record:={path}'],
+            stdout=log, stderr=subprocess.STDOUT, env=dict(os.environ))
+
+
+def _log(path):
+    return path.with_suffix('.log').read_text(errors='replace')[-3000:]
 
 
 def _imu_count(path):
@@ -339,7 +345,7 @@ def test_sigint_and_sigterm_finish_the_file_sigkill_leaves_a_readable_one(tmp_pa
         waiting = set(runs)
         while waiting and time.monotonic() < end:
             for sig in list(waiting):
-                assert procs[sig].poll() is None, procs[sig].stdout.read().decode()
+                assert procs[sig].poll() is None, _log(runs[sig])
                 if _imu_count(runs[sig]) > 0:
                     procs[sig].send_signal(sig)
                     waiting.discard(sig)
@@ -350,7 +356,8 @@ def test_sigint_and_sigterm_finish_the_file_sigkill_leaves_a_readable_one(tmp_pa
         for p in procs.values():
             if p.poll() is None:
                 p.kill()
-    assert codes == {signal.SIGINT: 0, signal.SIGTERM: 0, signal.SIGKILL: -signal.SIGKILL}
+    for sig, code in codes.items():
+        assert code == (-signal.SIGKILL if sig == signal.SIGKILL else 0), (sig, _log(runs[sig]))
     for sig in (signal.SIGINT, signal.SIGTERM):
         with open(runs[sig], 'rb') as f:
             summary = make_reader(f).get_summary()
