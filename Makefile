@@ -50,8 +50,23 @@ $(STAMP): setup.py setup.cfg package.xml Makefile
 	  print('$(PKG) share:', g('$(PKG)'))"
 	touch $@
 
+# The demo: gyro_node (midos_gyro, fast time mode, the /clock source) driven by rate_table
+# (config/profiles/demo_steps.yaml on sim time) for DEMO_DURATION s of sim time, recorded to
+# out/demo.mcap, then `memsgyro analyze` of the recording (plots in out/plots/). Private
+# ROS_DOMAIN_ID as for test.
+DEMO_DURATION ?= 16.0
+DEMO_MCAP := $(CURDIR)/out/demo.mcap
+
 demo: $(STAMP)
-	$(VENV)/bin/memsgyro demo
+	@mkdir -p $(dir $(DEMO_MCAP)) && rm -f $(DEMO_MCAP)
+	ROS_DOMAIN_ID=$(or $(DEMO_DOMAIN_ID),$$(( $$$$ % 100 + 1 ))); export ROS_DOMAIN_ID; \
+	  $(VENV)/bin/rate_table --ros-args -p use_sim_time:=true -p profile:=file \
+	    -p profile_file:=$(CURDIR)/config/profiles/demo_steps.yaml -p interpolation:=previous & \
+	  table=$$!; \
+	  $(VENV)/bin/gyro_node --ros-args -p device:=midos_gyro -p time_mode:=fast \
+	    -p wait_for_command:=true -p duration:=$(DEMO_DURATION) -p record:=$(DEMO_MCAP); \
+	  status=$$?; kill -INT $$table; wait $$table; test $$status = 0
+	$(VENV)/bin/memsgyro analyze $(DEMO_MCAP) --settle 0.1 --plot $(CURDIR)/out/plots
 
 test: $(STAMP)
 	ROS_DOMAIN_ID=$(or $(TEST_DOMAIN_ID),$$(( $$$$ % 100 + 1 ))); export ROS_DOMAIN_ID; \

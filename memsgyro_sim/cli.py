@@ -19,7 +19,6 @@ line to stderr and exits with status 2; a run that ends in pull-in exits with st
     memsgyro sweep [--device D] --param KEY=RANGE ... [--samples N] [--metric NAME ...]
                    [--workers N | --scheduler ADDRESS] --out DIR.parquet [--plot FILE.png] [--json]
     memsgyro device-format
-    memsgyro demo
 
 The physics modules are imported inside the subcommands so that `memsgyro --help` does not
 wait for the compiled kernels.
@@ -375,13 +374,6 @@ def cmd_device_format(args) -> int:
     return 0
 
 
-def cmd_demo(args) -> int:
-    """For now: the decay experiment on the bundled torsion resonator."""
-    from memsgyro_sim.analysis.decay import decay_experiment
-    _decay_table(decay_experiment(DECAY_DEVICE))
-    return 0
-
-
 # --- parser and entry point ------------------------------------------------------------------
 
 def build_parser() -> argparse.ArgumentParser:
@@ -471,8 +463,6 @@ def build_parser() -> argparse.ArgumentParser:
                                      json_flag=False))
 
     add('device-format', cmd_device_format, 'print the device file format (Markdown)',
-        device_default=None, json_flag=False)
-    add('demo', cmd_demo, 'short demonstration (currently: the decay experiment)',
         device_default=None, json_flag=False)
     return p
 

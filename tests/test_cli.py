@@ -167,7 +167,7 @@ def test_writers_are_a_suffix_table():
     assert all(callable(w) for w in TIMESERIES_WRITERS.values())
 
 
-# --- decay, demo, device-format --------------------------------------------------------------
+# --- decay, device-format -------------------------------------------------------------------
 
 def test_decay_json(capsys):
     data = run_json(capsys, 'decay')
@@ -181,13 +181,12 @@ def test_decay_json(capsys):
     assert data['rising']['edge'] == 'rising' and data['falling']['edge'] == 'falling'
 
 
-def test_decay_table_and_demo(capsys):
-    for cmd in ('decay', 'demo'):
-        code, out, _ = run(capsys, cmd)
-        assert code == 0
-        lines = out.splitlines()
-        assert lines[1].split() == ['quantity', 'measured', 'paper', 'deviation_%']
-        assert any(line.startswith('frequency [Hz]') and '1750' in line for line in lines)
+def test_decay_table(capsys):
+    code, out, _ = run(capsys, 'decay')
+    assert code == 0
+    lines = out.splitlines()
+    assert lines[1].split() == ['quantity', 'measured', 'paper', 'deviation_%']
+    assert any(line.startswith('frequency [Hz]') and '1750' in line for line in lines)
 
 
 def test_decay_on_two_source_device_needs_source(capsys):
@@ -196,7 +195,7 @@ def test_decay_on_two_source_device_needs_source(capsys):
 
 
 def test_device_format(capsys):
-    docs = pytest.importorskip('memsgyro_sim.model.device_docs')
+    from memsgyro_sim.model import device_docs as docs
     code, out, _ = run(capsys, 'device-format')
     assert code == 0 and out.strip() == docs.device_format_markdown().strip()
 
@@ -213,7 +212,8 @@ def test_print_table_aligns(capsys):
 def test_help_exits_zero(capsys):
     code, out, _ = run(capsys, '--help')
     assert code == 0
-    for cmd in ('modes', 'pullin', 'simulate', 'decay', 'device-format', 'demo'):
+    for cmd in ('modes', 'pullin', 'simulate', 'decay', 'mdr', 'analyze', 'sweep', 'replay',
+                'device-format'):
         assert cmd in out
 
 

@@ -2,7 +2,8 @@
 
 In Jazzy both SIGINT and SIGTERM make rclpy raise ``ExternalShutdownException`` (or
 ``KeyboardInterrupt``) out of the spin; either ends the run normally, and the node's
-``close()`` (if it has one: the gyro finishes its MCAP file there) runs in ``finally``.
+``close()`` (if it has one: the gyro finishes its MCAP file there) runs in ``finally``; an
+error a callback raises because the context shut down under it is part of that ending.
 A ``ParameterError`` while building the node is one line on stderr and exit status 2.
 """
 
@@ -41,6 +42,11 @@ def run_node(name: str, make_node: Callable[[], Node], run: Callable[[Node], Non
         run(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        # A callback already running when the signal shut the context down fails on its
+        # invalid publisher (RCLError); after shutdown that is the end of the run, not a bug.
+        if node.context.ok():
+            raise
     finally:
         close = getattr(node, 'close', None)
         if close is not None:
