@@ -2,11 +2,24 @@
 
 The same source runs compiled everywhere (the fast integrator and the scipy reference
 both call it), so there is one set of equations. Compiled code is cached on disk.
+
+Kernels run without numba's reference-counted runtime (NRT): they allocate nothing (callers
+pass every buffer), and so every array taken from a tuple or sliced costs nothing, where
+the runtime's atomic reference counts cost ~15 ns each and were a third of an integrator
+step. Floating-point errors follow numpy (x / 0 is inf or nan, no exception): the
+integrators detect non-finite states. `kernel(inline=True)` marks a small helper that
+is inlined into its callers before compilation.
 """
 
 from numba import njit
 
+_OPTIONS = dict(cache=True, nogil=True, error_model='numpy', _nrt=False, fastmath={'contract'})
 
-def kernel(fn):
-    """Compile a physics kernel (nopython, cached across runs)."""
-    return njit(cache=True, nogil=True)(fn)
+
+def kernel(fn=None, *, inline: bool = False):
+    """Compile a physics kernel (nopython, cached across runs); `@kernel` or
+    `@kernel(inline=True)`."""
+    opts = dict(_OPTIONS, inline='always') if inline else _OPTIONS
+    if fn is None:
+        return lambda f: njit(**opts)(f)
+    return njit(**opts)(fn)

@@ -10,9 +10,8 @@ from __future__ import annotations
 import numpy as np
 
 from memsgyro_sim.model.assembly import DeviceModel
-from memsgyro_sim.model.electrostatics import min_gap_fraction
-from memsgyro_sim.model.equations_of_motion import generalized_loads, rhs
-from memsgyro_sim.model.kinematics import rotation_matrix
+from memsgyro_sim.model.equations_of_motion import gap_fraction, generalized_loads, rhs
+from memsgyro_sim.model.point_elements import element_kinds
 
 ZERO3 = np.zeros(3)
 
@@ -28,31 +27,28 @@ class Dynamics:
         self.zero_volts = np.zeros(self.n_sources)
         self.floor = 0.5 * m.device.contact_gap_fraction
         self.inertia_inv = np.linalg.inv(m.inertia)
-        self._args = (m.mass, m.inertia, self.inertia_inv, m.cg, m.el_rho, m.el_K, m.el_C)
-        e = m.electrodes
-        self._el = (e.rho, e.weight, e.axis, e.sign, e.gap, e.source)
-        # Everything `equations_of_motion.rhs` needs besides state, noise and inputs, for
-        # compiled callers (integrator.device_rhs).
-        self.kernel_args = (*self._args, *self._el, self.floor)
+        # Everything `equations_of_motion.rhs` needs besides state, noise and inputs, in the
+        # order of equations_of_motion.DEVICE_ARRAYS.
+        self.kernel_args = (m.mass, m.inertia, self.inertia_inv, m.cg, m.el_rho, m.el_K,
+                            m.el_C, element_kinds(m.el_K, m.el_C), m.electrodes.kernel_args,
+                            self.floor)
 
     def __call__(self, y, volts=None, a_frame=ZERO3, w_frame=ZERO3, g_frame=ZERO3, noise=None):
-        return rhs(y, *self._args, self.zero_noise if noise is None else noise, *self._el,
-                   self.floor, self.zero_volts if volts is None else volts,
-                   a_frame, w_frame, g_frame)
+        out = np.empty(12)
+        rhs(np.asarray(y, float), self.kernel_args, self.zero_noise if noise is None else noise,
+            self.zero_volts if volts is None else volts, a_frame, w_frame, g_frame, out)
+        return out
 
     def loads(self, y, volts=None, noise=None):
         """(force in frame axes [N], torque about the CG in body axes [N m])."""
-        m = self.model
-        return generalized_loads(y, m.el_rho, m.el_K, m.el_C,
-                                 self.zero_noise if noise is None else noise, *self._el,
-                                 self.zero_volts if volts is None else volts, self.floor)
+        F, T = generalized_loads(np.asarray(y, float), self.kernel_args,
+                                 self.zero_noise if noise is None else noise,
+                                 self.zero_volts if volts is None else volts)
+        return np.array(F), np.array(T)
 
     def min_gap_fraction(self, y) -> float:
         """Smallest electrode gap over nominal; below contact_gap_fraction means contact."""
-        e = self.model.electrodes
-        if not len(e.gap):
-            return np.inf
-        return min_gap_fraction(rotation_matrix(y[0:3]), y[3:6], e.rho, e.axis, e.sign, e.gap)
+        return gap_fraction(np.asarray(y, float), self.kernel_args)
 
     def in_contact(self, y) -> bool:
         return self.min_gap_fraction(y) < self.model.device.contact_gap_fraction

@@ -5,6 +5,12 @@ The paper's "classic Euler angles" (Wittenburg 1977, p. 19) are taken as the Car
 A_Fm = Rx(theta1) Ry(theta2) Rz(theta3) maps body components to frame components, and the
 angular velocity of the body relative to the frame, resolved in the body, is
 omega = B(theta) theta_dot. The sequence is singular only at theta2 = +-pi/2.
+
+The kernels run inside the integrator's inner loop, so they allocate nothing: 3-vectors
+are tuples, the rotation matrix a tuple of its three rows, and everything that needs the
+angles takes their cosines and sines `cardan_trig(theta)`, computed once per evaluation.
+Tuples are only indexed by constants (`pick` for a run-time index): numba's run-time tuple
+indexing copies the tuple and costs tens of nanoseconds.
 """
 
 import numpy as np
@@ -12,96 +18,99 @@ import numpy as np
 from memsgyro_sim.jit import kernel
 
 
-@kernel
-def rotation_matrix(theta):
-    """A_Fm = Rx(t1) Ry(t2) Rz(t3), body -> frame (Wittenburg 1977, Cardan angles)."""
-    c1, s1 = np.cos(theta[0]), np.sin(theta[0])
-    c2, s2 = np.cos(theta[1]), np.sin(theta[1])
-    c3, s3 = np.cos(theta[2]), np.sin(theta[2])
-    R = np.empty((3, 3))
-    R[0, 0] = c2 * c3
-    R[0, 1] = -c2 * s3
-    R[0, 2] = s2
-    R[1, 0] = c1 * s3 + s1 * s2 * c3
-    R[1, 1] = c1 * c3 - s1 * s2 * s3
-    R[1, 2] = -s1 * c2
-    R[2, 0] = s1 * s3 - c1 * s2 * c3
-    R[2, 1] = s1 * c3 + c1 * s2 * s3
-    R[2, 2] = c1 * c2
-    return R
+@kernel(inline=True)
+def cardan_trig(theta):
+    """(cos t1, sin t1, cos t2, sin t2, cos t3, sin t3)."""
+    return (np.cos(theta[0]), np.sin(theta[0]), np.cos(theta[1]), np.sin(theta[1]),
+            np.cos(theta[2]), np.sin(theta[2]))
 
 
-@kernel
-def body_rate(theta, theta_dot):
+@kernel(inline=True)
+def rotation_matrix(cs):
+    """A_Fm = Rx(t1) Ry(t2) Rz(t3), body -> frame, as rows (Wittenburg 1977, Cardan angles)."""
+    c1, s1, c2, s2, c3, s3 = cs
+    return ((c2 * c3, -c2 * s3, s2),
+            (c1 * s3 + s1 * s2 * c3, c1 * c3 - s1 * s2 * s3, -s1 * c2),
+            (s1 * s3 - c1 * s2 * c3, s1 * c3 + c1 * s2 * s3, c1 * c2))
+
+
+@kernel(inline=True)
+def body_rate(cs, theta_dot):
     """omega = B(theta) theta_dot, body axes; B = [Rz'Ry'e1, Rz'e2, e3] (Wittenburg 1977)."""
-    c2, s2 = np.cos(theta[1]), np.sin(theta[1])
-    c3, s3 = np.cos(theta[2]), np.sin(theta[2])
-    w = np.empty(3)
-    w[0] = c2 * c3 * theta_dot[0] + s3 * theta_dot[1]
-    w[1] = -c2 * s3 * theta_dot[0] + c3 * theta_dot[1]
-    w[2] = s2 * theta_dot[0] + theta_dot[2]
-    return w
+    c2, s2, c3, s3 = cs[2], cs[3], cs[4], cs[5]
+    return (c2 * c3 * theta_dot[0] + s3 * theta_dot[1],
+            -c2 * s3 * theta_dot[0] + c3 * theta_dot[1],
+            s2 * theta_dot[0] + theta_dot[2])
 
 
-@kernel
-def body_rate_bias(theta, theta_dot):
+@kernel(inline=True)
+def body_rate_bias(cs, theta_dot):
     """dB/dt theta_dot: the part of d(omega)/dt not proportional to theta_ddot."""
-    c2, s2 = np.cos(theta[1]), np.sin(theta[1])
-    c3, s3 = np.cos(theta[2]), np.sin(theta[2])
+    c2, s2, c3, s3 = cs[2], cs[3], cs[4], cs[5]
     d1, d2, d3 = theta_dot[0], theta_dot[1], theta_dot[2]
-    v = np.empty(3)
-    v[0] = (-s2 * c3 * d2 - c2 * s3 * d3) * d1 + c3 * d3 * d2
-    v[1] = (s2 * s3 * d2 - c2 * c3 * d3) * d1 - s3 * d3 * d2
-    v[2] = c2 * d2 * d1
-    return v
+    return ((-s2 * c3 * d2 - c2 * s3 * d3) * d1 + c3 * d3 * d2,
+            (s2 * s3 * d2 - c2 * c3 * d3) * d1 - s3 * d3 * d2,
+            c2 * d2 * d1)
 
 
-@kernel
-def solve_body_rate(theta, v):
+@kernel(inline=True)
+def solve_body_rate(cs, v):
     """theta_ddot-like solve of B(theta) x = v (closed form; singular at cos(theta2) = 0)."""
-    c2, s2 = np.cos(theta[1]), np.sin(theta[1])
-    c3, s3 = np.cos(theta[2]), np.sin(theta[2])
-    x = np.empty(3)
-    x[0] = (c3 * v[0] - s3 * v[1]) / c2
-    x[1] = s3 * v[0] + c3 * v[1]
-    x[2] = v[2] - s2 * x[0]
-    return x
+    c2, s2, c3, s3 = cs[2], cs[3], cs[4], cs[5]
+    x0 = (c3 * v[0] - s3 * v[1]) / c2
+    return (x0, s3 * v[0] + c3 * v[1], v[2] - s2 * x0)
 
 
-@kernel
+@kernel(inline=True)
 def rotation_vector(R):
     """Rotation vector phi with exp([phi]x) = R (log map on SO(3); series near 0 and pi)."""
-    tr = R[0, 0] + R[1, 1] + R[2, 2]
-    c = 0.5 * (tr - 1.0)
-    if c > 1.0:
-        c = 1.0
-    if c < -1.0:
-        c = -1.0
+    # v = sin(angle) * axis, from the skew part of R.
+    v = (0.5 * (R[2][1] - R[1][2]), 0.5 * (R[0][2] - R[2][0]), 0.5 * (R[1][0] - R[0][1]))
+    c = 0.5 * (R[0][0] + R[1][1] + R[2][2] - 1.0)
+    s2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2]
+    if c > 0.0 and s2 < 1e-8:
+        # angle < 1e-4: angle / sin(angle) = 1 + angle^2 / 6 + O(angle^4), angle^2 = s2 +
+        # O(s2^2); the error is below 1e-17.
+        f = 1.0 + s2 / 6.0
+        return (f * v[0], f * v[1], f * v[2])
+    c = min(max(c, -1.0), 1.0)
     angle = np.arccos(c)
-    v = np.empty(3)
-    v[0] = 0.5 * (R[2, 1] - R[1, 2])
-    v[1] = 0.5 * (R[0, 2] - R[2, 0])
-    v[2] = 0.5 * (R[1, 0] - R[0, 1])
-    if angle < 1e-4:
-        # angle / sin(angle) = 1 + angle^2 / 6 + O(angle^4)
-        f = 1.0 + angle * angle / 6.0
-    elif angle < np.pi - 1e-6:
+    if angle < np.pi - 1e-6:
         f = angle / np.sin(angle)
-    else:
-        # Near pi: axis from the symmetric part.
-        B = (R + R.T) * 0.5
-        k = np.argmax(np.array([B[0, 0], B[1, 1], B[2, 2]]))
-        axis = B[:, k] - (c) * np.eye(3)[:, k]
-        axis = axis / np.sqrt(np.sum(axis * axis))
-        return axis * angle
-    return v * f
+        return (f * v[0], f * v[1], f * v[2])
+    # Near pi: the axis is the column of (R + R^T) / 2 - c 1 with the largest diagonal.
+    d = (R[0][0], R[1][1], R[2][2])
+    k = 0 if d[0] >= d[1] and d[0] >= d[2] else (1 if d[1] >= d[2] else 2)
+    a = (0.5 * (R[0][k] + R[k][0]) - (c if k == 0 else 0.0),
+         0.5 * (R[1][k] + R[k][1]) - (c if k == 1 else 0.0),
+         0.5 * (R[2][k] + R[k][2]) - (c if k == 2 else 0.0))
+    s = angle / np.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
+    return (a[0] * s, a[1] * s, a[2] * s)
 
 
-@kernel
+@kernel(inline=True)
+def pick(t, i):
+    """t[i] for a 3-tuple and a run-time index i in 0..2."""
+    return t[0] if i == 0 else (t[1] if i == 1 else t[2])
+
+
+@kernel(inline=True)
 def cross(a, b):
     """a x b for 3-vectors."""
-    out = np.empty(3)
-    out[0] = a[1] * b[2] - a[2] * b[1]
-    out[1] = a[2] * b[0] - a[0] * b[2]
-    out[2] = a[0] * b[1] - a[1] * b[0]
-    return out
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+@kernel(inline=True)
+def matvec(R, v):
+    """R v for a 3x3 R given as rows."""
+    return (R[0][0] * v[0] + R[0][1] * v[1] + R[0][2] * v[2],
+            R[1][0] * v[0] + R[1][1] * v[1] + R[1][2] * v[2],
+            R[2][0] * v[0] + R[2][1] * v[1] + R[2][2] * v[2])
+
+
+@kernel(inline=True)
+def matvec_t(R, v):
+    """R^T v for a 3x3 R given as rows."""
+    return (R[0][0] * v[0] + R[1][0] * v[1] + R[2][0] * v[2],
+            R[0][1] * v[0] + R[1][1] * v[1] + R[2][1] * v[2],
+            R[0][2] * v[0] + R[1][2] * v[1] + R[2][2] * v[2])

@@ -1,6 +1,6 @@
 """GyroSimulator: a device file run as a vibratory gyroscope, one output sample at a time.
 
-The proof mass moves under the full 6-DOF equations (one Lawson-RK4 step per integrator
+The proof mass moves under the full 6-DOF equations (one Lawson-DP5 step per integrator
 step); the drive loop, pick-offs and demodulators run in the same compiled loop
 (`gyro_loop`). Gains, the demodulation phase and the scale factor come from the linearised
 operating point (`analysis.gyro_response`), the output-noise variance from the noise budget
@@ -8,7 +8,8 @@ operating point (`analysis.gyro_response`), the output-noise variance from the n
 step with covariance 2 k_B T C_i / h (the one-sided PSD 4 k_B T C_i held over a step of h,
 fluctuation-dissipation); pick-off noise with variance n_p^2 f_s / 2 per step (white up to
 the step rate's Nyquist frequency); optional drive-voltage noise likewise. One numpy
-Generator seeded once draws them in a fixed order, so a seed reproduces a run bit for bit.
+Generator seeded once draws them step by step in a fixed order (inside the compiled loop),
+so a seed reproduces a run bit for bit, however it is split into advance() calls.
 
 Commands are held until changed. The applied frame rate follows the commanded one through a
 critically damped second-order filter (time constant `gyro.frame_time_constant`), so the
@@ -32,6 +33,7 @@ from memsgyro_sim.model.dynamics import Dynamics
 from memsgyro_sim.model.gyro_config import DOF_NAMES
 from memsgyro_sim.sim import gyro_loop as gl
 from memsgyro_sim.sim.filters import butter_sos, butterworth_enbw
+from memsgyro_sim.sim.integrator import DP5, LawsonPropagators
 
 DRIVE_MODES = {'closed_loop': gl.MODE_CLOSED, 'open_loop': gl.MODE_OPEN,
                'direct': gl.MODE_DIRECT}
@@ -125,12 +127,18 @@ class GyroSimulator:
                                  / self.output_rate))
         self.h = h = 1.0 / (self.output_rate * self.n_sub)
         self.output_period = 1.0 / self.output_rate
-        L = self.model.linear_system()
-        self._E, self._Eh, self._L = (np.ascontiguousarray(a) for a in (expm(L * h),
-                                                                          expm(L * h / 2), L))
+        # Lawson-DP5 steps split about the operating point: L is the Jacobian there (film
+        # springs and electrostatic softening propagated exactly), kinematic rows exact.
+        L = resp.J.copy()
+        L[:6] = np.c_[np.zeros((6, 6)), np.eye(6)]
+        self._prop = LawsonPropagators(L, h, DP5)
+        self._y_ref = np.r_[resp.y_eq[:6], np.zeros(6)]
         wf = 1.0 / cfg.frame_time_constant
         A = np.array([[0.0, 1.0], [-wf * wf, -2.0 * wf]])
-        self._phi_half, self._phi_full = (np.ascontiguousarray(expm(A * t)) for t in (h / 2, h))
+        self._phi_stage = np.ascontiguousarray([expm(A * ci * h) for ci in self._prop.c])
+        self._phi_full = np.ascontiguousarray(expm(A * h))
+        self._scratch = gl.scratch(len(self.model.el_rho), len(self.model.source_names),
+                                   self._prop)
         self._sos_d = butter_sos(DETECTOR_ORDER, cfg.drive.detector_bandwidth, 1.0 / h)
         self._sos_s = butter_sos(cfg.sense.filter_order, self.bandwidth, 1.0 / h)
 
@@ -170,14 +178,20 @@ class GyroSimulator:
                           'readout': noise and cfg.noise.readout,
                           'drive_voltage': noise and cfg.noise.drive_voltage}
         kT = Boltzmann * self.device.environment.temperature
-        self._force_factor = np.zeros_like(self.model.el_C)
+        # Independent force-noise directions: eigenvectors of each damping matrix.
+        nf_el, nf_vec = [], []
         for i, C in enumerate(self.model.el_C):
             lam, vec = np.linalg.eigh(0.5 * (C + C.T))
-            self._force_factor[i] = vec * np.sqrt(np.clip(lam, 0, None) * 2 * kT / h)
+            for k in np.flatnonzero(lam > 0):
+                nf_el.append(i)
+                nf_vec.append(vec[:, k] * np.sqrt(lam[k] * 2 * kT / h))
         nyq = np.sqrt(0.5 / h)
-        self._readout_std = np.array([cfg.drive.pickoff.displacement_noise,
-                                      cfg.sense.pickoff.displacement_noise]) * nyq
-        self._volt_std = cfg.noise.drive_voltage_density * nyq
+        self._noise_args = (np.array([self._noise_on[k] for k in ('thermomechanical', 'readout',
+                                                                   'drive_voltage')], np.int64),
+                            np.array(nf_el, np.int64), np.array(nf_vec).reshape(-1, 6),
+                            np.array([cfg.drive.pickoff.displacement_noise,
+                                      cfg.sense.pickoff.displacement_noise]) * nyq,
+                            np.array([cfg.noise.drive_voltage_density * nyq]))
         self._rng = np.random.default_rng(self.seed)
         self.budget = budget_from_response(self.dyn, resp, self.bandwidth,
                                            **self._noise_on)
@@ -260,18 +274,6 @@ class GyroSimulator:
                 'drive_bias': float(c[gl.C_VDC]), 'drive_voltage': float(c[gl.C_VDRIVE])}
 
     # --- integration ---------------------------------------------------------------------
-    def _noise(self, n_steps: int):
-        n_el = len(self.model.el_rho)
-        forces = np.zeros((n_steps, n_el, 6))
-        if self._noise_on['thermomechanical'] and n_el:
-            z = self._rng.standard_normal((n_steps, n_el, 6))
-            forces = np.einsum('ijk,nik->nij', self._force_factor, z)
-        readout = (self._rng.standard_normal((n_steps, 2)) * self._readout_std
-                   if self._noise_on['readout'] else np.zeros((n_steps, 2)))
-        volts = (self._rng.standard_normal(n_steps) * self._volt_std
-                 if self._noise_on['drive_voltage'] else np.zeros(n_steps))
-        return forces, readout, volts
-
     def advance(self, n: int = 1) -> GyroSamples:
         """Integrate n output periods; returns their samples."""
         if not (isinstance(n, (int, np.integer)) and n >= 0):
@@ -279,17 +281,16 @@ class GyroSimulator:
         out = GyroSamples.empty(n)
         n_steps = n * self.n_sub
         if self._waveform is not None:
-            tt = self.t + 0.5 * self.h * np.arange(2 * n_steps + 1)
-            vtab = np.array([self._waveform(t) for t in tt])
+            tt = self._prop.stage_times(self.t, n_steps)
+            vtab = np.array([self._waveform(t) for t in tt.ravel()]).reshape(tt.shape)
         else:
-            vtab = np.zeros(0)
-        forces, readout, volts = self._noise(n_steps)
+            vtab = np.zeros((0, len(self._prop.c)))
         gl.gyro_loop(self._y, self._s, self._fr, self._zd, self._zs, self._p, self._c,
-                     self._vbase, vtab, self.dyn.kernel_args, self._E, self._Eh, self._L,
-                     self._phi_half, self._phi_full, self._sos_d, self._sos_s,
-                     forces, readout, volts, out.t, out.rate, out.quadrature, out.truth,
-                     out.drive_amplitude, out.drive_frequency, out.agc_voltage, out.locked,
-                     out.position, out.velocity, out.effort, out.pulled_in,
+                     self._vbase, vtab, self.dyn.kernel_args, self._prop.args, self._y_ref,
+                     self._phi_stage, self._phi_full, self._sos_d, self._sos_s, self._rng,
+                     self._noise_args, self._scratch, out.t, out.rate, out.quadrature,
+                     out.truth, out.drive_amplitude, out.drive_frequency, out.agc_voltage,
+                     out.locked, out.position, out.velocity, out.effort, out.pulled_in,
                      out.min_gap_fraction)
         return out
 

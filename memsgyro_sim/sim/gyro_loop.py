@@ -1,8 +1,8 @@
 """The compiled gyro loop: physics steps interleaved with the drive and sense electronics.
 
-Per integrator step h: the drive voltage of the step's three RK4 stage times comes from the
-numerically controlled oscillator (phase phi, frequency w), the frame rate from the
-critically damped command filter, and one Lawson-RK4 step of the full equations
+Per integrator step h: the drive voltage at the step's Runge-Kutta stage times comes from
+the numerically controlled oscillator (phase phi, frequency w), the frame rate from the
+critically damped command filter, and one Lawson step of the full equations
 (`integrator.lawson_step`, the single source of the dynamics) advances the body. Then the
 pick-offs read the drive and sense coordinates about their rest positions (plus white noise), and the electronics run
 at the step rate:
@@ -28,9 +28,7 @@ freezes the body at the contact state with zero velocity; the electronics keep r
 import numpy as np
 
 from memsgyro_sim.jit import kernel
-from memsgyro_sim.model.electrostatics import min_gap_fraction
-from memsgyro_sim.model.equations_of_motion import generalized_loads
-from memsgyro_sim.model.kinematics import rotation_matrix
+from memsgyro_sim.model.equations_of_motion import gap_fraction, generalized_loads
 from memsgyro_sim.sim.filters import sos_step
 from memsgyro_sim.sim.integrator import in_contact, lawson_step
 
@@ -49,65 +47,106 @@ N_CMD = 8
 MODE_CLOSED, MODE_OPEN, MODE_DIRECT = 0, 1, 2
 
 
-@kernel
-def _drive_volts(p, c, s_vac, phi, vbase, vtab, k, noise_v):
-    v = vbase.copy()
-    if p[P_MODE] == MODE_DIRECT:
-        v[int(p[P_SRC])] = (vtab[k] if vtab.shape[0] > 0 else c[C_VDRIVE]) + noise_v
-    else:
-        v[int(p[P_SRC])] = c[C_VDC] + s_vac * np.sin(phi) + noise_v
-    return v
+def scratch(n_elements: int, n_sources: int, prop) -> tuple:
+    """The buffers gyro_loop works in (kernels allocate nothing)."""
+    s = len(prop.c)
+    return (np.zeros((n_elements, 6)), np.zeros((n_elements, 6)), np.empty((s, n_sources)),
+            np.empty((s, 3)), np.empty((s, 3)), np.empty((s, 3)), prop.work(), np.empty(12))
 
 
 @kernel
-def gyro_loop(y, s, fr, zd, zs, p, c, vbase, vtab, dev, E, Eh, L, phi_half, phi_full,
-              sos_d, sos_s, n_el, n_ro, n_v,
+def _finite(y):
+    """No nan or inf in y."""
+    for v in y:
+        if not np.isfinite(v):
+            return False
+    return True
+
+
+@kernel
+def gyro_loop(y, s, fr, zd, zs, p, c, vbase, vtab, dev, prop, y_ref, phi_stage, phi_full,
+              sos_d, sos_s, rng, noise, scratch,
               o_t, o_rate, o_quad, o_truth, o_amp, o_freq, o_vac, o_lock, o_pos, o_vel,
               o_effort, o_pulled, o_gap):
     """Advance o_t.shape[0] output samples; y, s, fr, zd, zs are updated in place.
 
-    fr (3, 2) holds the applied frame rate and its derivative per axis; phi_half and
-    phi_full propagate the filter's error state (W - W_cmd, dW/dt) over h/2 and h.
+    fr (3, 2) holds the applied frame rate and its derivative per axis; phi_stage[i] and
+    phi_full propagate the filter's error state (W - W_cmd, dW/dt) to stage i and over h.
+    prop, y_ref: the Lawson step's propagators and linearisation point; vtab (steps,
+    stages) the direct-drive waveform at the stage times, or empty; scratch from `scratch`.
+    Noise, drawn from the numpy Generator rng at the start of every step in this order:
+    noise = (switches (3,) for thermomechanical, readout, drive voltage; element index
+    (m,) and 6-vector (m, 6) of each independent force-noise direction; the two pick-offs'
+    standard deviations (2,); the drive voltage's (1,)).
     """
     h = p[P_H]
     n_sub = int(p[P_NSUB])
     i_d, i_s = int(p[P_ID]), int(p[P_IS])
-    acc = -c[C_FORCE:C_FORCE + 3]          # the body sees a_F - g = specific force
-    zero_noise = np.zeros((dev[4].shape[0], 6))
+    src = int(p[P_SRC])
+    nodes = prop[0]
+    n_st = nodes.shape[0]
+    zero_noise, el_noise, volts, acc, rate, racc, work, y_new = scratch
+    on, nf_el, nf_vec, ro_std, v_std = noise
+    for i in range(n_st):
+        for k in range(vbase.shape[0]):
+            volts[i, k] = vbase[k]
+        for a in range(3):
+            acc[i, a] = -c[C_FORCE + a]         # the body sees a_F - g = specific force
     step = 0
     for j in range(o_t.shape[0]):
         for _ in range(n_sub):
-            # Frame rate at the start, middle and end of the step (exact filter update).
-            w0, g0 = fr[:, 0].copy(), fr[:, 1].copy()
-            w1 = np.empty(3)
-            g1 = np.empty(3)
+            # This step's noise: element forces held over it, pick-off and voltage samples.
+            if on[0]:
+                for m in range(el_noise.shape[0]):
+                    for k in range(6):
+                        el_noise[m, k] = 0.0
+                for m in range(nf_el.shape[0]):
+                    z = rng.standard_normal()
+                    for k in range(6):
+                        el_noise[nf_el[m], k] += z * nf_vec[m, k]
+            n_d = n_s = n_v = 0.0
+            if on[1]:
+                n_d = rng.standard_normal() * ro_std[0]
+                n_s = rng.standard_normal() * ro_std[1]
+            if on[2]:
+                n_v = rng.standard_normal() * v_std[0]
+            # Frame rate and drive voltage at the stage times (exact filter update).
+            phi, w = s[S_PHI], s[S_W]
+            for i in range(n_st):
+                for a in range(3):
+                    e0 = fr[a, 0] - c[C_RATE + a]
+                    rate[i, a] = (c[C_RATE + a] + phi_stage[i, 0, 0] * e0
+                                  + phi_stage[i, 0, 1] * fr[a, 1])
+                    racc[i, a] = phi_stage[i, 1, 0] * e0 + phi_stage[i, 1, 1] * fr[a, 1]
+                # The NCO's V_dc + V_ac sin(phi), or the direct command / waveform.
+                if p[P_MODE] != MODE_DIRECT:
+                    v_d = c[C_VDC] + s[S_VAC] * np.sin(phi + nodes[i] * w * h)
+                else:
+                    v_d = vtab[step, i] if vtab.shape[0] > 0 else c[C_VDRIVE]
+                volts[i, src] = v_d + n_v
             for a in range(3):
                 e0 = fr[a, 0] - c[C_RATE + a]
-                w1[a] = c[C_RATE + a] + phi_half[0, 0] * e0 + phi_half[0, 1] * fr[a, 1]
-                g1[a] = phi_half[1, 0] * e0 + phi_half[1, 1] * fr[a, 1]
                 w_new = c[C_RATE + a] + phi_full[0, 0] * e0 + phi_full[0, 1] * fr[a, 1]
                 fr[a, 1] = phi_full[1, 0] * e0 + phi_full[1, 1] * fr[a, 1]
                 fr[a, 0] = w_new
-            phi, w = s[S_PHI], s[S_W]
-            nv = n_v[step]
-            v0 = _drive_volts(p, c, s[S_VAC], phi, vbase, vtab, 2 * step, nv)
-            v1 = _drive_volts(p, c, s[S_VAC], phi + 0.5 * w * h, vbase, vtab, 2 * step + 1, nv)
-            v2 = _drive_volts(p, c, s[S_VAC], phi + w * h, vbase, vtab, 2 * step + 2, nv)
             if s[S_PULLED] == 0.0:
-                y_new = lawson_step(y, h, E, Eh, L, dev, n_el[step], v0, v1, v2, acc, acc, acc,
-                                    w0, w1, fr[:, 0], g0, g1, fr[:, 1])
-                if in_contact(y_new, dev, p[P_CONTACT]) or not np.all(np.isfinite(y_new)):
+                for k in range(12):
+                    y_new[k] = y[k]
+                lawson_step(y_new, y_ref, h, prop, dev, el_noise, volts, acc, rate, racc,
+                            work)
+                if in_contact(y_new, dev, p[P_CONTACT]) or not _finite(y_new):
                     s[S_PULLED] = 1.0
-                    y_new[6:12] = 0.0
-                y[:] = y_new
+                    for k in range(6, 12):
+                        y_new[k] = 0.0
+                for k in range(12):
+                    y[k] = y_new[k]
             phi = (phi + w * h) % (2.0 * np.pi)
             s[S_PHI] = phi
             s[S_T] += h
-            step_idx = step
             step += 1
             # Pick-offs and lock-in detection of the drive.
-            zm = y[i_d] - p[P_DEQ] + n_ro[step_idx, 0]     # AC-coupled pick-offs
-            ym = y[i_s] - p[P_SEQ] + n_ro[step_idx, 1]
+            zm = y[i_d] - p[P_DEQ] + n_d     # AC-coupled pick-offs
+            ym = y[i_s] - p[P_SEQ] + n_s
             cph, sph = np.cos(phi), np.sin(phi)
             s[S_DI] = sos_step(sos_d, zd[0], 2.0 * zm * cph)
             s[S_DQ] = sos_step(sos_d, zd[1], 2.0 * zm * sph)
@@ -138,17 +177,18 @@ def gyro_loop(y, s, fr, zd, zs, p, c, vbase, vtab, dev, E, Eh, L, phi_half, phi_
         o_t[j] = s[S_T]
         o_rate[j] = s[S_SI] / p[P_SF]
         o_quad[j] = s[S_SQ] / p[P_SF]
-        o_truth[j] = fr[:, 0]
+        for a in range(3):
+            o_truth[j, a] = fr[a, 0]
         o_amp[j] = s[S_AMP]
         o_freq[j] = s[S_W] / (2.0 * np.pi)
         o_vac[j] = s[S_VAC]
         o_lock[j] = s[S_LOCK] >= p[P_LOCK_HOLD] and s[S_LOCK] > 0.0
-        o_pos[j] = y[0:6]
-        o_vel[j] = y[6:12]
-        F, T = generalized_loads(y, dev[4], dev[5], dev[6], zero_noise, dev[7], dev[8], dev[9],
-                                 dev[10], dev[11], dev[12], v2, dev[13])
-        o_effort[j, 0:3] = T
-        o_effort[j, 3:6] = F
+        for k in range(6):
+            o_pos[j, k] = y[k]
+            o_vel[j, k] = y[6 + k]
+        F, T = generalized_loads(y, dev, zero_noise, volts[n_st - 1])
+        for a in range(3):
+            o_effort[j, a] = T[a]
+            o_effort[j, 3 + a] = F[a]
         o_pulled[j] = s[S_PULLED] != 0.0
-        o_gap[j] = (min_gap_fraction(rotation_matrix(y[0:3]), y[3:6], dev[7], dev[9], dev[10],
-                                     dev[11]) if dev[11].shape[0] > 0 else np.inf)
+        o_gap[j] = gap_fraction(y, dev)

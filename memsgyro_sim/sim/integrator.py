@@ -1,15 +1,25 @@
-"""Time integration: an integrating-factor (Lawson) RK4 stepper and a scipy reference.
+"""Time integration: integrating-factor (Lawson) Runge-Kutta steppers and a scipy reference.
 
 The beams' axial and rotational modes sit tens of times above the 2-3 kHz working modes,
 so explicit Runge-Kutta on the full equations would be limited by stability to tiny
-steps. Splitting dy/dt = L y + N(t, y), with L the exact linearisation at rest
-(`DeviceModel.linear_system`) and N the nonlinear remainder (large-rotation kinematics,
-electrostatics, frame motion, noise), the stepper propagates L exactly with expm(L h) and
-integrates N with classical RK4 in the integrating-factor variable (Lawson 1967,
-"Generalized Runge-Kutta processes for stable systems with large Lipschitz constants",
-SIAM J. Numer. Anal. 4:372). It is unconditionally stable for the linear structure and
-fourth-order accurate in the remainder. `reference_solution` integrates the very same
-right-hand side with scipy's DOP853 at tight tolerance for verification.
+steps. Splitting dy/dt = L (y - y_ref) + N(t, y), with L a linearisation (at rest,
+`DeviceModel.linear_system`, or at an operating point y_ref) and N the remainder
+(large-rotation kinematics, electrostatics, frame motion, noise) evaluated from the one
+right-hand side as f - L (y - y_ref), the stepper propagates L exactly with matrix
+exponentials and integrates N with an explicit Runge-Kutta tableau in the integrating-
+factor variable (Lawson 1967, "Generalized Runge-Kutta processes for stable systems with
+large Lipschitz constants", SIAM J. Numer. Anal. 4:372):
+
+    U_i = e^{c_i h L} u_n + h sum_j a_ij e^{(c_i - c_j) h L} N_j,   N_j = N(t_n + c_j h, U_j)
+    u_{n+1} = e^{h L} u_n + h sum_j b_j e^{(1 - c_j) h L} N_j,      u = y - y_ref.
+
+Only forward exponentials appear (the nodes c increase), so strongly damped modes stay
+harmless. It is unconditionally stable for the linear structure and has the tableau's
+classical order in the remainder: `RK4` (Kutta 1901) for `LawsonRK4`, `DP5` (Dormand &
+Prince 1980, J. Comput. Appl. Math. 6:19, fifth-order weights) for the gyro loop. The
+kinematic rows of L are exactly [0 1] and y_ref is at rest, so N lives in the six
+acceleration rows. `reference_solution` integrates the very same right-hand side with
+scipy's DOP853 at tight tolerance for verification.
 """
 
 from __future__ import annotations
@@ -23,9 +33,7 @@ from scipy.linalg import expm
 from memsgyro_sim.analysis.equilibrium import state_scales
 from memsgyro_sim.jit import kernel
 from memsgyro_sim.model.dynamics import Dynamics
-from memsgyro_sim.model.electrostatics import min_gap_fraction
-from memsgyro_sim.model.equations_of_motion import rhs
-from memsgyro_sim.model.kinematics import rotation_matrix
+from memsgyro_sim.model.equations_of_motion import gap_fraction, rhs
 from memsgyro_sim.sim.inputs import Inputs
 
 
@@ -46,60 +54,198 @@ class Trajectory:
     y: np.ndarray
 
 
-@kernel
-def device_rhs(y, dev, noise, volts, acc, rate, racc):
-    """`equations_of_motion.rhs` with the device arrays packed as `Dynamics.kernel_args`."""
-    return rhs(y, dev[0], dev[1], dev[2], dev[3], dev[4], dev[5], dev[6], noise, dev[7],
-               dev[8], dev[9], dev[10], dev[11], dev[12], dev[13], volts, acc, rate, racc)
+@dataclass(frozen=True)
+class Tableau:
+    """An explicit Runge-Kutta method: increasing nodes c, coefficients a (strictly lower
+    triangular), weights b; `order` its classical order."""
+
+    name: str
+    c: tuple
+    a: tuple
+    b: tuple
+    order: int
 
 
-@kernel
-def lawson_step(y, h, E, Eh, L, dev, noise, v0, v1, v2, a0, a1, a2, w0, w1, w2, g0, g1, g2):
-    """One Lawson-RK4 step of size h from y; inputs (volts v, frame acceleration a, rate w,
-    angular acceleration g) at the start, middle and end of the step; noise held over it.
+RK4 = Tableau('classical Runge-Kutta (Kutta 1901)', (0.0, 0.5, 0.5, 1.0),
+              ((), (0.5,), (0.0, 0.5), (0.0, 0.0, 1.0)), (1 / 6, 1 / 3, 1 / 3, 1 / 6), 4)
+DP5 = Tableau('Dormand-Prince 5(4), fifth-order weights (Dormand & Prince 1980)',
+              (0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0),
+              ((), (1 / 5,), (3 / 40, 9 / 40), (44 / 45, -56 / 15, 32 / 9),
+               (19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729),
+               (9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656)),
+              (35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84), 5)
 
-    Integrating-factor RK4 (Lawson 1967): stage derivatives N = f - L y are carried with
-    E = expm(L h) and Eh = expm(L h / 2), so L is integrated exactly.
+
+# The factored form multiplies stage derivatives by exp(-c h L), which grows like
+# exp(c h sigma) for a mode damped at rate sigma; beyond this growth the pairwise form is used.
+FACTORED_GROWTH_LIMIT = 1e3
+
+
+class LawsonPropagators:
+    """The exponentials of one (L, h, tableau), laid out for `lawson_step`.
+
+    Two equivalent forms of the module docstring's formulas. Factored (the integrating
+    factor at the step start): N~_j = e^{-c_j h L} N_j, U_i = e^{c_i h L} (u_n + h sum_j
+    a_ij N~_j), u_{n+1} = e^{h L} (u_n + h sum_j b_j N~_j): one full and one half product
+    per stage. Pairwise: every e^{(c_i - c_j) h L} N_j separately, only forward
+    exponentials, for devices whose damping would make e^{-c h L} grow beyond
+    FACTORED_GROWTH_LIMIT over a step. Matrices are stored transposed (the kernel's
+    products run down columns); those acting on N keep its six acceleration columns.
     """
-    k1 = device_rhs(y, dev, noise, v0, a0, w0, g0) - L @ y
-    u = Eh @ (y + 0.5 * h * k1)
-    k2 = device_rhs(u, dev, noise, v1, a1, w1, g1) - L @ u
-    u = Eh @ y + 0.5 * h * k2
-    k3 = device_rhs(u, dev, noise, v1, a1, w1, g1) - L @ u
-    u = E @ y + h * (Eh @ k3)
-    k4 = device_rhs(u, dev, noise, v2, a2, w2, g2) - L @ u
-    return E @ y + h / 6.0 * (E @ k1 + 2.0 * (Eh @ (k2 + k3)) + k4)
+
+    def __init__(self, L: np.ndarray, h: float, tableau: Tableau):
+        L = np.asarray(L, float)
+        if L.shape != (12, 12) or np.any(L[:6, :6] != 0) or np.any(L[:6, 6:] != np.eye(6)):
+            raise ValueError('L must be a 12 x 12 state matrix with kinematic rows [0 1]')
+        if not (h > 0 and np.isfinite(h)):
+            raise ValueError(f'time step must be > 0 s, got {h}')
+        self.h, self.tableau = float(h), tableau
+        c = np.array(tableau.c)
+        s = len(c)
+        a = np.zeros((s + 1, s))                    # row s: the weights b
+        for i, row in enumerate(tableau.a):
+            a[i, :len(row)] = row
+        a[s] = tableau.b
+        self.growth = float(np.exp(h * max(0.0, -np.linalg.eigvals(L).real.min())))
+        self.factored = self.growth <= FACTORED_GROWTH_LIMIT
+        cache = {}
+
+        def ex(t):
+            if t not in cache:
+                cache[t] = expm(t * h * L)
+            return cache[t]
+
+        self.c, self.a = c, a
+        t = np.r_[c, 1.0]                           # stage times, then the step's end
+        self.Pt = np.ascontiguousarray([ex(ti).T for ti in t])
+        if self.factored:
+            self.Nt = np.ascontiguousarray([ex(-ci)[:, 6:].T for ci in c])[:, None]
+        else:
+            self.Nt = np.zeros((s + 1, s, 6, 12))   # [i, j]: into stage i (s: the end) from j
+            for i in range(s + 1):
+                for j in range(i):
+                    if a[i, j] != 0.0:
+                        self.Nt[i, j] = ex(t[i] - c[j])[:, 6:].T
+        self.L6 = np.ascontiguousarray(L[6:])
+        self.args = (self.c, self.a, self.factored, self.Pt, self.Nt, self.L6)
+
+    def work(self) -> np.ndarray:
+        """A scratch buffer for `lawson_step`."""
+        return np.empty((len(self.c) + 5, 12))
+
+    def stage_times(self, t0: float, n: int) -> np.ndarray:
+        """(n, s) times t0 + (k + c_i) h of the stages of n steps from t0."""
+        return t0 + self.h * (np.arange(n)[:, None] + self.c[None, :])
 
 
-@kernel
+@kernel(inline=True)
+def _mul(At, v, out):
+    """out = A v, A given transposed (At[k] is column k of A)."""
+    for r in range(12):
+        out[r] = 0.0
+    for k in range(12):
+        vk = v[k]
+        for r in range(12):
+            out[r] += At[k, r] * vk
+
+
+@kernel(inline=True)
+def _mul_add6(At, alpha, v, out):
+    """out += alpha A v for A (12 x 6) given transposed."""
+    for k in range(6):
+        vk = alpha * v[k]
+        for r in range(12):
+            out[r] += At[k, r] * vk
+
+
+@kernel(inline=True)
+def lawson_step(y, y_ref, h, prop, dev, noise, volts, acc, rate, racc, work):
+    """One Lawson step of size h, y updated in place; work is (s + 5, 12) scratch.
+
+    Inputs at the s stage times (rows of volts, frame acceleration acc, rate, angular
+    acceleration racc); noise held over the step. work[j, :6] holds stage j's N (its
+    acceleration rows), work[j] its N~ in the factored form (`LawsonPropagators`); there a
+    stage at c = 0 needs no exponential, and a last stage at c = 1 none either, since
+    e^{hL} e^{-hL} = 1 (its N is added after the final product).
+    """
+    c, a, factored, Pt, Nt, L6 = prop
+    s = c.shape[0]
+    last_at_end = factored and c[s - 1] == 1.0
+    u0, U, Y, F, V = work[s], work[s + 1], work[s + 2], work[s + 3], work[s + 4]
+    for r in range(12):
+        u0[r] = y[r] - y_ref[r]
+    for i in range(s + 1):          # the stages, then (i = s) the step's end
+        if factored:
+            for r in range(12):
+                V[r] = u0[r]
+            for j in range(i - 1 if i == s and last_at_end else i):
+                hw = h * a[i, j]
+                for r in range(12):
+                    V[r] += hw * work[j, r]
+            if c[i] == 0.0 if i < s else False:
+                for r in range(12):
+                    U[r] = V[r]
+            else:
+                _mul(Pt[i], V, U)
+        else:
+            _mul(Pt[i], u0, U)
+            for j in range(i):
+                if a[i, j] != 0.0:
+                    _mul_add6(Nt[i, j], h * a[i, j], work[j], U)
+        if i == s:
+            break
+        for r in range(12):
+            Y[r] = U[r] + y_ref[r]
+        rhs(Y, dev, noise, volts[i], acc[i], rate[i], racc[i], F)
+        for k in range(6):          # N = f - L u, acceleration rows (kinematic rows exact)
+            n_k = F[6 + k]
+            for r in range(12):
+                n_k -= L6[k, r] * U[r]
+            V[k] = n_k
+        if factored and c[i] != 0.0 and not (i == s - 1 and last_at_end):
+            for r in range(12):
+                work[i, r] = 0.0
+            _mul_add6(Nt[i, 0], 1.0, V, work[i])
+        elif factored:
+            for k in range(6):
+                work[i, k] = 0.0
+                work[i, 6 + k] = V[k]
+        else:
+            for k in range(6):
+                work[i, k] = V[k]
+    if last_at_end:
+        hw = h * a[s, s - 1]
+        for k in range(6, 12):
+            U[k] += hw * work[s - 1, k]
+    for r in range(12):
+        y[r] = U[r] + y_ref[r]
+
+
+@kernel(inline=True)
 def in_contact(y, dev, contact):
     """Whether the smallest electrode gap over nominal is below `contact` (0 disables)."""
-    if dev[11].shape[0] == 0 or contact <= 0.0:
-        return False
-    return min_gap_fraction(rotation_matrix(y[0:3]), y[3:6], dev[7], dev[9], dev[10],
-                            dev[11]) < contact
+    return contact > 0.0 and gap_fraction(y, dev) < contact
 
 
 @kernel
-def lawson_steps(y, h, E, Eh, L, dev, noise, contact, volts, acc, rate, racc, out):
-    """n = out.shape[0] steps from y with inputs tabulated at t0 + k h / 2, k = 0..2n.
+def lawson_steps(y, y_ref, h, prop, dev, noise, contact, volts, acc, rate, racc, out, work):
+    """n = out.shape[0] steps from y (updated) with inputs tabulated per step and stage.
 
-    noise[i] is held over step i. Returns the index of the first step that ends in contact
-    (smallest gap fraction below `contact`), or -1.
+    noise[i] is held over step i; work is `lawson_step`'s scratch. Returns the index of the
+    first step that ends in contact (smallest gap fraction below `contact`), or -1.
     """
     for i in range(out.shape[0]):
-        s0, s1, s2 = 2 * i, 2 * i + 1, 2 * i + 2
-        y = lawson_step(y, h, E, Eh, L, dev, noise[i], volts[s0], volts[s1], volts[s2],
-                        acc[s0], acc[s1], acc[s2], rate[s0], rate[s1], rate[s2], racc[s0],
-                        racc[s1], racc[s2])
-        out[i] = y
+        lawson_step(y, y_ref, h, prop, dev, noise[i], volts[i], acc[i], rate[i], racc[i],
+                    work)
+        for r in range(12):
+            out[i, r] = y[r]
         if in_contact(y, dev, contact):
             return i
     return -1
 
 
 class LawsonRK4:
-    """Fixed-step integrating-factor RK4 for dy/dt = L y + N(t, y)."""
+    """Fixed-step Lawson-RK4 for dy/dt = L y + N(t, y), L the linearisation at rest."""
 
     def __init__(self, dynamics: Dynamics, dt: float):
         if not dt > 0:
@@ -109,23 +255,23 @@ class LawsonRK4:
         self.dt = dt
         self._props = {}
 
-    def propagators(self, h: float) -> tuple[np.ndarray, np.ndarray]:
-        """(expm(L h), expm(L h / 2)), cached per step size."""
+    def propagators(self, h: float) -> LawsonPropagators:
+        """The exponentials of L for step h, cached per step size."""
         if h not in self._props:
-            self._props[h] = (np.ascontiguousarray(expm(self.L * h)),
-                              np.ascontiguousarray(expm(self.L * h / 2)))
+            self._props[h] = LawsonPropagators(self.L, h, RK4)
         return self._props[h]
 
     def steps(self, y, h, volts, acc, rate, racc, noise=None, stop_on_contact=True):
-        """Run len(volts) // 2 steps with tabulated inputs; returns (states, contact index)."""
-        n = (volts.shape[0] - 1) // 2
-        E, Eh = self.propagators(h)
+        """len(volts) steps from y with inputs per step and stage, (n, 4, ...); returns
+        (states, contact index)."""
+        n = volts.shape[0]
         out = np.empty((n, 12))
         if noise is None:
             noise = np.zeros((n,) + self.dyn.zero_noise.shape)
         contact = self.dyn.model.device.contact_gap_fraction if stop_on_contact else 0.0
-        hit = lawson_steps(np.asarray(y, float), h, E, Eh, self.L, self.dyn.kernel_args, noise,
-                           contact, volts, acc, rate, racc, out)
+        prop = self.propagators(h)
+        hit = lawson_steps(np.array(y, float), np.zeros(12), h, prop.args, self.dyn.kernel_args,
+                           noise, contact, volts, acc, rate, racc, out, prop.work())
         return out, hit
 
     def run(self, inputs: Inputs, t_end: float, y0=None, t0: float = 0.0,
@@ -143,12 +289,15 @@ class LawsonRK4:
             for h, n in pieces:
                 if n == 0:
                     continue
-                tt = start + 0.5 * h * np.arange(2 * n + 1)
-                # Evaluate just inside the segment at its ends, so jumps land on the edges.
+                # Inputs at the stage times, each distinct time evaluated once; evaluated
+                # just inside the segment at its ends, so jumps land on the edges.
+                tt, where = np.unique(self.propagators(h).stage_times(start, n),
+                                      return_inverse=True)
                 tt[0], tt[-1] = min(tt[0] + 1e-12 * h, b), tt[-1] - 1e-12 * h
-                volts = np.array([inputs.volts(t) for t in tt]).reshape(len(tt), -1)
+                where = where.reshape(n, -1)
+                volts = np.array([inputs.volts(t) for t in tt]).reshape(len(tt), -1)[where]
                 frames = [inputs.frame(t) for t in tt]
-                acc, rate, racc = (np.array([f[j] for f in frames]) for j in range(3))
+                acc, rate, racc = (np.array([f[j] for f in frames])[where] for j in range(3))
                 states, hit = self.steps(y, h, volts, acc, rate, racc,
                                          stop_on_contact=stop_on_contact)
                 times = start + h * np.arange(1, n + 1)
