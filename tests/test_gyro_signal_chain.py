@@ -196,7 +196,10 @@ def test_pull_in_is_reported_as_contact_not_nan():
     s = sim.run(0.01)
     assert s.pulled_in[-1] and sim.pulled_in
     assert np.all(np.isfinite(s.position)) and np.all(np.isfinite(s.rate))
-    assert s.min_gap_fraction[-1] < sim.device.contact_gap_fraction
+    # Held at rest where it was last free: inside the gap, not through the electrode.
+    assert 0.0 < s.min_gap_fraction[-1] < 1.0
+    assert np.all(s.velocity[-1] == 0.0)
+    assert np.all(s.position[-5:] == s.position[-1])
 
 
 def test_bad_commands_raise_and_leave_the_run_untouched():

@@ -22,7 +22,8 @@ at the step rate:
   r_Q = Re(j R e^{j phi}), R the unit phasor of the Coriolis response, so that I / SF is
   the rate (`gyro_response`).
 Every n_sub steps one output sample is written. A step that ends in contact (pull-in)
-freezes the body at the contact state with zero velocity; the electronics keep running.
+freezes the body at rest where it was before that step (the last state free of contact,
+within one step's travel of it); the electronics keep running.
 """
 
 import numpy as np
@@ -135,11 +136,14 @@ def gyro_loop(y, s, fr, zd, zs, p, c, vbase, vtab, dev, prop, y_ref, phi_stage, 
                 lawson_step(y_new, y_ref, h, prop, dev, el_noise, volts, acc, rate, racc,
                             work)
                 if in_contact(y_new, dev, p[P_CONTACT]) or not _finite(y_new):
+                    # Pull-in: a step under the snapping force may carry the body far past
+                    # the electrode; hold it where it last was free, at rest.
                     s[S_PULLED] = 1.0
                     for k in range(6, 12):
-                        y_new[k] = 0.0
-                for k in range(12):
-                    y[k] = y_new[k]
+                        y[k] = 0.0
+                else:
+                    for k in range(12):
+                        y[k] = y_new[k]
             phi = (phi + w * h) % (2.0 * np.pi)
             s[S_PHI] = phi
             s[S_T] += h
