@@ -14,8 +14,10 @@ metadata is read with :func:`memsgyro_sim.io.reader.read_metadata`.  Conventions
   output; our ``rate`` topic carries the same signal); with no Imu, one Vector3Stamped.
   Anything else needs ``topic=`` and the error lists the candidates.
 * **Axis.**  Imu: the axes whose ``angular_velocity_covariance`` diagonal entry (first
-  message) is finite and >= 0 (our node marks the unmeasured axes otherwise); then, if still
-  several, the ones whose samples are finite and not constant.  Vector3Stamped: the latter
+  message) is finite and >= 0 (the REP 145 "unknown" marks, -1 or NaN, rule an axis out);
+  then, if still several, the ones whose samples are finite and not constant (our node
+  publishes its unmeasured axes as 0.0 with a large finite variance, so this rule picks its
+  sensitive axis).  Vector3Stamped: the latter
   rule only.  More than one left needs ``axis=``.
 * **Truth.**  ``<ns>/truth/angular_velocity`` (Vector3Stamped, the applied frame rate), where
   ``<ns>`` is the output topic without ``imu/data_raw`` or ``rate`` (else its parent); the
