@@ -18,11 +18,27 @@ import numpy as np
 from memsgyro_sim.jit import kernel
 
 
+SMALL_ANGLE = 1e-2    # rad: below it `_cos_sin` sums the Taylor series (exact to round-off)
+
+
+@kernel(inline=True)
+def _cos_sin(x):
+    """(cos x, sin x); for |x| < SMALL_ANGLE the Taylor series to x^8 and x^7, whose first
+    omitted terms are below 3e-27 and 3e-22 |x| (a MEMS proof mass always tilts less)."""
+    if abs(x) >= SMALL_ANGLE:
+        return np.cos(x), np.sin(x)
+    x2 = x * x
+    return (1.0 - x2 * (0.5 - x2 * (1.0 / 24 - x2 * (1.0 / 720 - x2 / 40320))),
+            x * (1.0 - x2 * (1.0 / 6 - x2 * (1.0 / 120 - x2 / 5040))))
+
+
 @kernel(inline=True)
 def cardan_trig(theta):
     """(cos t1, sin t1, cos t2, sin t2, cos t3, sin t3)."""
-    return (np.cos(theta[0]), np.sin(theta[0]), np.cos(theta[1]), np.sin(theta[1]),
-            np.cos(theta[2]), np.sin(theta[2]))
+    c1, s1 = _cos_sin(theta[0])
+    c2, s2 = _cos_sin(theta[1])
+    c3, s3 = _cos_sin(theta[2])
+    return (c1, s1, c2, s2, c3, s3)
 
 
 @kernel(inline=True)

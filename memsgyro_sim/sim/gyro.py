@@ -25,6 +25,7 @@ import numpy as np
 from scipy.constants import Boltzmann
 from scipy.linalg import expm
 
+from memsgyro_sim.analysis.equilibrium import jacobian, state_scales
 from memsgyro_sim.analysis.gyro_response import gyro_config, gyro_response
 from memsgyro_sim.analysis.noise_budget import budget_from_response
 from memsgyro_sim.model.assembly import DeviceModel
@@ -44,6 +45,12 @@ PLL_RANGE_BANDWIDTHS = 20.0
 # Order of the drive detector's Butterworth low-pass: (2 f_d / f_c)^4 ~ 1e5 suppresses the
 # 2 f_d product term, at ~15 deg of phase lag at the PLL crossover.
 DETECTOR_ORDER = 4
+# The Lawson split propagates the frame rate's Coriolis and centrifugal terms exactly,
+# linearised at a rate W_L; W - W_L (the command filter's transients) stays in the
+# remainder, whose share of the sense error at 10 steps per millisecond is 6.5e-4 per unit
+# (W - W_L) / W. W_L follows the command when they differ by more than this fraction of the
+# command plus this fraction of full scale (1.5 % -> at most 1e-5 more error).
+RELINEARISE_REL, RELINEARISE_ABS = 0.015, 1e-4
 LOOP_DAMPING = 1 / np.sqrt(2)
 
 
@@ -127,12 +134,9 @@ class GyroSimulator:
                                  / self.output_rate))
         self.h = h = 1.0 / (self.output_rate * self.n_sub)
         self.output_period = 1.0 / self.output_rate
-        # Lawson-DP5 steps split about the operating point: L is the Jacobian there (film
-        # springs and electrostatic softening propagated exactly), kinematic rows exact.
-        L = resp.J.copy()
-        L[:6] = np.c_[np.zeros((6, 6)), np.eye(6)]
-        self._prop = LawsonPropagators(L, h, DP5)
         self._y_ref = np.r_[resp.y_eq[:6], np.zeros(6)]
+        self._scales = state_scales(self.dyn)
+        self._linearise(np.zeros(3))
         wf = 1.0 / cfg.frame_time_constant
         A = np.array([[0.0, 1.0], [-wf * wf, -2.0 * wf]])
         self._phi_stage = np.ascontiguousarray([expm(A * ci * h) for ci in self._prop.c])
@@ -208,9 +212,11 @@ class GyroSimulator:
         self.reset()
 
     # --- state ---------------------------------------------------------------------------
-    def reset(self) -> None:
-        """Back to rest at the operating point, t = 0, electronics cleared (commands kept)."""
-        self._y = self.response.y_eq.copy()
+    def reset(self, state=None) -> None:
+        """Back to rest at the operating point (or to the 12 states given), t = 0,
+        electronics cleared (commands kept)."""
+        self._y = (self.response.y_eq.copy() if state is None
+                   else _finite('state', state, (12,)).copy())
         self._s = np.zeros(gl.N_STATE)
         self._s[gl.S_W] = self._p[gl.P_WC]
         self._fr = np.zeros((3, 2))
@@ -274,12 +280,27 @@ class GyroSimulator:
                 'drive_bias': float(c[gl.C_VDC]), 'drive_voltage': float(c[gl.C_VDRIVE])}
 
     # --- integration ---------------------------------------------------------------------
+    def _linearise(self, w: np.ndarray) -> None:
+        """Lawson-DP5 propagators about the operating point in a frame turning at w: L is
+        the Jacobian there (film springs, electrostatic softening, Coriolis and centrifugal
+        terms propagated exactly), its kinematic rows exact."""
+        resp = self.response
+        J = jacobian(self.dyn, resp.y_eq, resp.volts, w_frame=w) if np.any(w) else resp.J
+        L = J.copy()
+        L[:6] = np.c_[np.zeros((6, 6)), np.eye(6)]
+        self._prop = LawsonPropagators(L, self.h, DP5, self._scales)
+        self._w_lin = w.copy()
+
     def advance(self, n: int = 1) -> GyroSamples:
         """Integrate n output periods; returns their samples."""
         if not (isinstance(n, (int, np.integer)) and n >= 0):
             raise ValueError(f'n must be an integer >= 0, got {n!r}')
         out = GyroSamples.empty(n)
         n_steps = n * self.n_sub
+        w = self._c[gl.C_RATE:gl.C_RATE + 3]
+        if (np.max(np.abs(w - self._w_lin)) > RELINEARISE_REL * np.max(np.abs(w))
+                + RELINEARISE_ABS * self.full_scale):
+            self._linearise(w)
         if self._waveform is not None:
             tt = self._prop.stage_times(self.t, n_steps)
             vtab = np.array([self._waveform(t) for t in tt.ravel()]).reshape(tt.shape)

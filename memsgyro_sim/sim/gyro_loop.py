@@ -93,6 +93,9 @@ def gyro_loop(y, s, fr, zd, zs, p, c, vbase, vtab, dev, prop, y_ref, phi_stage, 
             volts[i, k] = vbase[k]
         for a in range(3):
             acc[i, a] = -c[C_FORCE + a]         # the body sees a_F - g = specific force
+    direct = p[P_MODE] == MODE_DIRECT
+    two_pi = 2.0 * np.pi
+    sph = np.sin(s[S_PHI])
     step = 0
     for j in range(o_t.shape[0]):
         for _ in range(n_sub):
@@ -111,8 +114,12 @@ def gyro_loop(y, s, fr, zd, zs, p, c, vbase, vtab, dev, prop, y_ref, phi_stage, 
                 n_s = rng.standard_normal() * ro_std[1]
             if on[2]:
                 n_v = rng.standard_normal() * v_std[0]
-            # Frame rate and drive voltage at the stage times (exact filter update).
+            # Frame rate and drive voltage at the stage times (exact filter update); the
+            # NCO phase at the step's end, wrapped to [0, 2 pi), also serves the detectors.
             phi, w = s[S_PHI], s[S_W]
+            phi_end = phi + w * h
+            phi_end -= two_pi * np.floor(phi_end / two_pi)
+            cph_end, sph_end = np.cos(phi_end), np.sin(phi_end)
             for i in range(n_st):
                 for a in range(3):
                     e0 = fr[a, 0] - c[C_RATE + a]
@@ -120,8 +127,10 @@ def gyro_loop(y, s, fr, zd, zs, p, c, vbase, vtab, dev, prop, y_ref, phi_stage, 
                                   + phi_stage[i, 0, 1] * fr[a, 1])
                     racc[i, a] = phi_stage[i, 1, 0] * e0 + phi_stage[i, 1, 1] * fr[a, 1]
                 # The NCO's V_dc + V_ac sin(phi), or the direct command / waveform.
-                if p[P_MODE] != MODE_DIRECT:
-                    v_d = c[C_VDC] + s[S_VAC] * np.sin(phi + nodes[i] * w * h)
+                if not direct:
+                    sn = (sph if nodes[i] == 0.0 else sph_end if nodes[i] == 1.0
+                          else np.sin(phi + nodes[i] * w * h))
+                    v_d = c[C_VDC] + s[S_VAC] * sn
                 else:
                     v_d = vtab[step, i] if vtab.shape[0] > 0 else c[C_VDRIVE]
                 volts[i, src] = v_d + n_v
@@ -144,14 +153,14 @@ def gyro_loop(y, s, fr, zd, zs, p, c, vbase, vtab, dev, prop, y_ref, phi_stage, 
                 else:
                     for k in range(12):
                         y[k] = y_new[k]
-            phi = (phi + w * h) % (2.0 * np.pi)
+            phi = phi_end
             s[S_PHI] = phi
             s[S_T] += h
             step += 1
             # Pick-offs and lock-in detection of the drive.
             zm = y[i_d] - p[P_DEQ] + n_d     # AC-coupled pick-offs
             ym = y[i_s] - p[P_SEQ] + n_s
-            cph, sph = np.cos(phi), np.sin(phi)
+            cph, sph = cph_end, sph_end
             s[S_DI] = sos_step(sos_d, zd[0], 2.0 * zm * cph)
             s[S_DQ] = sos_step(sos_d, zd[1], 2.0 * zm * sph)
             amp = np.sqrt(s[S_DI] ** 2 + s[S_DQ] ** 2)

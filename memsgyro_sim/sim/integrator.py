@@ -25,6 +25,7 @@ scipy's DOP853 at tight tolerance for verification.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import combinations
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -79,6 +80,41 @@ DP5 = Tableau('Dormand-Prince 5(4), fifth-order weights (Dormand & Prince 1980)'
 # The factored form multiplies stage derivatives by exp(-c h L), which grows like
 # exp(c h sigma) for a mode damped at rate sigma; beyond this growth the pairwise form is used.
 FACTORED_GROWTH_LIMIT = 1e3
+# Couplings in L whose accelerations at typical amplitudes are below this fraction of a
+# coordinate's own are moved to N, so that L may split into two uncoupled halves.
+DECOUPLE_TOL = 1e-12
+
+
+def coordinate_halves(L: np.ndarray, scales: np.ndarray):
+    """Two sets of three coordinates (of 0..5) that L does not couple, or None.
+
+    Coordinates a and b are coupled if |L[6 + a, k]| s_k exceeds DECOUPLE_TOL times
+    |L[6 + a, a]| s_a + |L[6 + a, 6 + a]| s_{6+a} for k in {b, 6 + b}, or with a and b
+    swapped (s: the states' typical magnitudes); the halves are unions of the connected
+    groups (a symmetric device like midos_gyro: {theta1, y}, {theta2, x}, {theta3}, {z}).
+    """
+    own = np.abs(L[6:, :6].diagonal()) * scales[:6] + np.abs(L[6:, 6:].diagonal()) * scales[6:]
+    cross = np.maximum(np.abs(L[6:, :6]) * scales[None, :6],
+                       np.abs(L[6:, 6:]) * scales[None, 6:])
+    strong = cross > DECOUPLE_TOL * own[:, None]
+    strong |= strong.T
+    group = list(range(6))                     # union-find over the couplings
+    for x, y in zip(*np.nonzero(strong)):
+        gx, gy = group[x], group[y]
+        group = [gx if g == gy else g for g in group]
+    groups = [[d for d in range(6) if group[d] == g] for g in sorted(set(group))]
+    for k in range(1, len(groups)):
+        for pick in combinations(groups, k):
+            first = sorted(d for g in pick for d in g)
+            if len(first) == 3:
+                return first, sorted(set(range(6)) - set(first))
+    return None
+
+
+def _blocks(M: np.ndarray) -> np.ndarray:
+    """A permuted 12 x 12 matrix as 2 x 2 blocks of 6 x 6, transposed within each block:
+    out[bo, bi, k, r] = M[6 bo + r, 6 bi + k]."""
+    return np.ascontiguousarray(M.reshape(2, 6, 2, 6).transpose(0, 2, 3, 1))
 
 
 class LawsonPropagators:
@@ -89,17 +125,33 @@ class LawsonPropagators:
     a_ij N~_j), u_{n+1} = e^{h L} (u_n + h sum_j b_j N~_j): one full and one half product
     per stage. Pairwise: every e^{(c_i - c_j) h L} N_j separately, only forward
     exponentials, for devices whose damping would make e^{-c h L} grow beyond
-    FACTORED_GROWTH_LIMIT over a step. Matrices are stored transposed (the kernel's
-    products run down columns); those acting on N keep its six acceleration columns.
+    FACTORED_GROWTH_LIMIT over a step.
+
+    The kernel works in a permuted state order of two blocks, [positions, rates] of three
+    coordinates each; with `scales` (the states' typical magnitudes) given and L splitting
+    into two uncoupled halves (`coordinate_halves`), those are the blocks and every
+    product skips the zero off-diagonal blocks. Matrices are stored as `_blocks`; those
+    acting on N keep only its rate slots (N is zero in the kinematic rows).
     """
 
-    def __init__(self, L: np.ndarray, h: float, tableau: Tableau):
-        L = np.asarray(L, float)
+    def __init__(self, L: np.ndarray, h: float, tableau: Tableau, scales=None):
+        L = np.array(L, float)
         if L.shape != (12, 12) or np.any(L[:6, :6] != 0) or np.any(L[:6, 6:] != np.eye(6)):
             raise ValueError('L must be a 12 x 12 state matrix with kinematic rows [0 1]')
         if not (h > 0 and np.isfinite(h)):
             raise ValueError(f'time step must be > 0 s, got {h}')
         self.h, self.tableau = float(h), tableau
+        halves = None if scales is None else coordinate_halves(L, np.asarray(scales, float))
+        self.coupled = halves is None
+        first, second = ([0, 1, 2], [3, 4, 5]) if halves is None else halves
+        if halves is not None:
+            for a in first:
+                for b in second:
+                    L[6 + a, b] = L[6 + a, 6 + b] = L[6 + b, a] = L[6 + b, 6 + a] = 0.0
+        self.L = L
+        self.perm = np.array(first + [6 + d for d in first] + second + [6 + d for d in second],
+                             np.int64)
+        Lp = L[np.ix_(self.perm, self.perm)]
         c = np.array(tableau.c)
         s = len(c)
         a = np.zeros((s + 1, s))                    # row s: the weights b
@@ -112,22 +164,23 @@ class LawsonPropagators:
 
         def ex(t):
             if t not in cache:
-                cache[t] = expm(t * h * L)
+                cache[t] = _blocks(expm(t * h * Lp))
             return cache[t]
 
         self.c, self.a = c, a
         t = np.r_[c, 1.0]                           # stage times, then the step's end
-        self.Pt = np.ascontiguousarray([ex(ti).T for ti in t])
+        self.Pt = np.ascontiguousarray([ex(ti) for ti in t])
         if self.factored:
-            self.Nt = np.ascontiguousarray([ex(-ci)[:, 6:].T for ci in c])[:, None]
+            self.Nt = np.ascontiguousarray([ex(-ci)[:, :, 3:] for ci in c])[:, None]
         else:
-            self.Nt = np.zeros((s + 1, s, 6, 12))   # [i, j]: into stage i (s: the end) from j
+            self.Nt = np.zeros((s + 1, s, 2, 2, 3, 6))   # [i, j]: into stage i (s: end) from j
             for i in range(s + 1):
                 for j in range(i):
                     if a[i, j] != 0.0:
-                        self.Nt[i, j] = ex(t[i] - c[j])[:, 6:].T
-        self.L6 = np.ascontiguousarray(L[6:])
-        self.args = (self.c, self.a, self.factored, self.Pt, self.Nt, self.L6)
+                        self.Nt[i, j] = ex(t[i] - c[j])[:, :, 3:]
+        self.Lt = np.ascontiguousarray(_blocks(Lp)[:, :, :, 3:])   # the acceleration rows
+        self.args = (self.c, self.a, self.factored, self.coupled, self.perm, self.Pt, self.Nt,
+                     self.Lt)
 
     def work(self) -> np.ndarray:
         """A scratch buffer for `lawson_step`."""
@@ -139,23 +192,29 @@ class LawsonPropagators:
 
 
 @kernel(inline=True)
-def _mul(At, v, out):
-    """out = A v, A given transposed (At[k] is column k of A)."""
-    for r in range(12):
-        out[r] = 0.0
-    for k in range(12):
-        vk = v[k]
-        for r in range(12):
-            out[r] += At[k, r] * vk
+def _mul(Mt, v, out, coupled):
+    """out = M v for M as `_blocks` (the off-diagonal blocks only if coupled)."""
+    for bo in range(2):
+        for r in range(6):
+            out[6 * bo + r] = 0.0
+        for bi in range(2):
+            if bi == bo or coupled:
+                for k in range(6):
+                    vk = v[6 * bi + k]
+                    for r in range(6):
+                        out[6 * bo + r] += Mt[bo, bi, k, r] * vk
 
 
 @kernel(inline=True)
-def _mul_add6(At, alpha, v, out):
-    """out += alpha A v for A (12 x 6) given transposed."""
-    for k in range(6):
-        vk = alpha * v[k]
-        for r in range(12):
-            out[r] += At[k, r] * vk
+def _mul_add_rates(Mt, alpha, v, out, coupled):
+    """out += alpha M v for v nonzero in the rate slots only; M's rate columns as `_blocks`."""
+    for bo in range(2):
+        for bi in range(2):
+            if bi == bo or coupled:
+                for k in range(3):
+                    vk = alpha * v[6 * bi + 3 + k]
+                    for r in range(6):
+                        out[6 * bo + r] += Mt[bo, bi, k, r] * vk
 
 
 @kernel(inline=True)
@@ -163,17 +222,17 @@ def lawson_step(y, y_ref, h, prop, dev, noise, volts, acc, rate, racc, work):
     """One Lawson step of size h, y updated in place; work is (s + 5, 12) scratch.
 
     Inputs at the s stage times (rows of volts, frame acceleration acc, rate, angular
-    acceleration racc); noise held over the step. work[j, :6] holds stage j's N (its
-    acceleration rows), work[j] its N~ in the factored form (`LawsonPropagators`); there a
-    stage at c = 0 needs no exponential, and a last stage at c = 1 none either, since
-    e^{hL} e^{-hL} = 1 (its N is added after the final product).
+    acceleration racc); noise held over the step. In the permuted order of
+    `LawsonPropagators`, work[j] holds stage j's N (nonzero in the rate slots), or N~ in
+    the factored form; there a stage at c = 0 needs no exponential, and a last stage at
+    c = 1 none either, since e^{hL} e^{-hL} = 1 (its N is added after the final product).
     """
-    c, a, factored, Pt, Nt, L6 = prop
+    c, a, factored, coupled, perm, Pt, Nt, Lt = prop
     s = c.shape[0]
     last_at_end = factored and c[s - 1] == 1.0
     u0, U, Y, F, V = work[s], work[s + 1], work[s + 2], work[s + 3], work[s + 4]
     for r in range(12):
-        u0[r] = y[r] - y_ref[r]
+        u0[r] = y[perm[r]] - y_ref[perm[r]]
     for i in range(s + 1):          # the stages, then (i = s) the step's end
         if factored:
             for r in range(12):
@@ -182,43 +241,45 @@ def lawson_step(y, y_ref, h, prop, dev, noise, volts, acc, rate, racc, work):
                 hw = h * a[i, j]
                 for r in range(12):
                     V[r] += hw * work[j, r]
-            if c[i] == 0.0 if i < s else False:
+            if i < s and c[i] == 0.0:
                 for r in range(12):
                     U[r] = V[r]
             else:
-                _mul(Pt[i], V, U)
+                _mul(Pt[i], V, U, coupled)
         else:
-            _mul(Pt[i], u0, U)
+            _mul(Pt[i], u0, U, coupled)
             for j in range(i):
                 if a[i, j] != 0.0:
-                    _mul_add6(Nt[i, j], h * a[i, j], work[j], U)
+                    _mul_add_rates(Nt[i, j], h * a[i, j], work[j], U, coupled)
         if i == s:
             break
         for r in range(12):
-            Y[r] = U[r] + y_ref[r]
+            Y[perm[r]] = U[r] + y_ref[perm[r]]
         rhs(Y, dev, noise, volts[i], acc[i], rate[i], racc[i], F)
-        for k in range(6):          # N = f - L u, acceleration rows (kinematic rows exact)
-            n_k = F[6 + k]
-            for r in range(12):
-                n_k -= L6[k, r] * U[r]
-            V[k] = n_k
+        # N = f - L u in the rate slots (the kinematic rows are exact), into V.
+        for bo in range(2):
+            for r in range(3):
+                V[6 * bo + r] = 0.0
+                V[6 * bo + 3 + r] = F[perm[6 * bo + 3 + r]]
+            for bi in range(2):
+                if bi == bo or coupled:
+                    for k in range(6):
+                        uk = U[6 * bi + k]
+                        for r in range(3):
+                            V[6 * bo + 3 + r] -= Lt[bo, bi, k, r] * uk
         if factored and c[i] != 0.0 and not (i == s - 1 and last_at_end):
             for r in range(12):
                 work[i, r] = 0.0
-            _mul_add6(Nt[i, 0], 1.0, V, work[i])
-        elif factored:
-            for k in range(6):
-                work[i, k] = 0.0
-                work[i, 6 + k] = V[k]
+            _mul_add_rates(Nt[i, 0], 1.0, V, work[i], coupled)
         else:
-            for k in range(6):
-                work[i, k] = V[k]
+            for r in range(12):
+                work[i, r] = V[r]
     if last_at_end:
         hw = h * a[s, s - 1]
-        for k in range(6, 12):
-            U[k] += hw * work[s - 1, k]
+        for r in range(12):
+            U[r] += hw * work[s - 1, r]
     for r in range(12):
-        y[r] = U[r] + y_ref[r]
+        y[perm[r]] = U[r] + y_ref[perm[r]]
 
 
 @kernel(inline=True)
@@ -258,7 +319,7 @@ class LawsonRK4:
     def propagators(self, h: float) -> LawsonPropagators:
         """The exponentials of L for step h, cached per step size."""
         if h not in self._props:
-            self._props[h] = LawsonPropagators(self.L, h, RK4)
+            self._props[h] = LawsonPropagators(self.L, h, RK4, state_scales(self.dyn))
         return self._props[h]
 
     def steps(self, y, h, volts, acc, rate, racc, noise=None, stop_on_contact=True):

@@ -1,0 +1,199 @@
+"""Speed benchmark (issue 6): midos_gyro with every effect on, against the DOP853 reference.
+
+Measured in one run, on this machine:
+- rtf: closed-loop drive (PLL/AGC), thermomechanical and readout noise on, a 1 rad/s rate
+  about the input axis; 2 s of simulated time after a 0.2 s lock, advanced in 0.1 s chunks.
+- max_rel_error: at the operating point (noise off, 1 rad/s, drive locked by the closed
+  loop, then held at its AC voltage in open loop), 50 ms of the drive (z) and sense (y)
+  states against `reference_solution` (DOP853, rtol 1e-10) from the same state under the
+  same voltage: max over the 1 kHz samples of |error| / amplitude, both taken as
+  sqrt(dx^2 + (dv / w)^2) (amplitude and phase together).
+- speedup_vs_reference: the reference's wall time per simulated second over the fast
+  closed loop's.
+- batch_device_s_per_s: device-seconds simulated per wall second by two worker processes
+  (one per core), each integrating four noisy closed-loop devices with their own seeds.
+- startup_s: a fresh interpreter, warm numba cache, from launch to the end of the first
+  integrated output sample.
+Prints the figures, then one JSON line last.
+"""  # noqa: E402 (the BLAS thread count has to be set before numpy loads)
+
+from __future__ import annotations
+
+import os
+
+# Idle BLAS threads spin on the second core after every call; a benchmark of one thread per
+# core (and its batch workers, which inherit this) runs with one BLAS thread.
+os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
+
+import argparse
+import json
+import multiprocessing as mp
+import subprocess
+import sys
+import time
+
+import numpy as np
+import yaml
+
+from memsgyro_sim.model.device import DeviceError, device_from_dict, device_yaml_text
+from memsgyro_sim.sim.gyro import GyroSimulator
+from memsgyro_sim.sim.inputs import Inputs
+from memsgyro_sim.sim.integrator import reference_solution
+from memsgyro_sim.sim.waveforms import Constant
+
+DEVICE = 'midos_gyro'
+STEPS_PER_PERIOD = 5         # Lawson-DP5 with the rate in L: 3.3e-5 (docs/performance.md)
+RATE = 1.0                   # rad/s about the rate axis
+LOCK_S, RUN_S, CHUNK_S = 0.2, 2.0, 0.1
+ACCURACY_S = 0.05
+BATCH_DEVICES, BATCH_S = 4, 1.0
+
+
+def device(steps_per_period: int):
+    data = yaml.safe_load(device_yaml_text(DEVICE))
+    data['gyro']['steps_per_drive_period'] = steps_per_period
+    return device_from_dict(data)
+
+
+def rate_vector(sim: GyroSimulator) -> np.ndarray:
+    w = np.zeros(3)
+    w[sim.rate_axis] = RATE
+    return w
+
+
+def closed_loop_rtf(dev) -> float:
+    sim = GyroSimulator(dev, seed=0, noise=True)
+    sim.set_frame_rate(rate_vector(sim))
+    sim.run(LOCK_S)
+    n = int(round(CHUNK_S * sim.output_rate))
+    t = time.perf_counter()
+    for _ in range(int(round(RUN_S / CHUNK_S))):
+        sim.advance(n)
+    return RUN_S / (time.perf_counter() - t)
+
+
+class OpenLoopDrive:
+    """The open-loop NCO drive as a waveform: V_dc, plus V_ac sin(w t) from the end of the
+    first step (the loop sets the AC amplitude after each step)."""
+
+    def __init__(self, sim: GyroSimulator):
+        self.vdc, self.vac = sim.commands['drive_bias'], sim.commands['drive_voltage']
+        f = sim.config.drive.frequency or sim.response.drive_frequency   # the NCO's
+        self.w, self.t_on = 2 * np.pi * f, sim.h
+
+    def __call__(self, t):
+        return self.vdc + (self.vac * np.sin(self.w * t) if t >= self.t_on else 0.0)
+
+    def derivative(self, t):
+        return 0.0
+
+    def breakpoints(self, t0, t1):
+        return [self.t_on] if t0 < self.t_on < t1 else []
+
+
+def state_errors(sim: GyroSimulator, fast: np.ndarray, ref: np.ndarray) -> dict:
+    """{drive, sense: max |error| / amplitude} with sqrt(dx^2 + (dv / w)^2) for both."""
+    w, y_eq = sim.response.omega, sim.response.y_eq
+    out = {}
+    for name, i in (('drive', sim.response.drive_index), ('sense', sim.response.sense_index)):
+        amp = np.hypot(ref[:, i] - y_eq[i], ref[:, 6 + i] / w)
+        err = np.hypot(fast[:, i] - ref[:, i], (fast[:, 6 + i] - ref[:, 6 + i]) / w)
+        out[name] = float(np.max(err / amp))
+    return out
+
+
+def accuracy(dev) -> tuple[dict, float]:
+    """(errors, reference wall seconds per simulated second) over ACCURACY_S."""
+    lock = GyroSimulator(dev, noise=False)
+    lock.set_frame_rate(rate_vector(lock))
+    v_ac = float(lock.run(LOCK_S).agc_voltage[-1])
+    sim = GyroSimulator(dev, noise=False, drive_mode='open_loop')
+    sim.set_frame_rate(rate_vector(sim))
+    sim.set_drive_voltage(v_ac)
+    y0 = lock.state
+    sim.reset(y0)
+    s = sim.run(ACCURACY_S)
+    fast = np.c_[s.position, s.velocity]
+    m = sim.model
+    volts = {name: Constant(float(v)) for name, v in zip(m.source_names, sim.response.volts)}
+    volts[sim.config.drive.source] = OpenLoopDrive(sim)
+    frame = tuple(Constant(float(v)) for v in rate_vector(sim))
+    inputs = Inputs(m.source_names, volts, frame_rate=frame)
+    t = time.perf_counter()
+    ref = reference_solution(sim.dyn, inputs, np.r_[0.0, s.t], y0=y0)
+    wall = time.perf_counter() - t
+    return state_errors(sim, fast, ref.y[1:]), wall / ACCURACY_S
+
+
+def _batch_worker(args) -> float:
+    dev, seeds, barrier = args
+    sims = [GyroSimulator(dev, seed=int(k), noise=True) for k in seeds]
+    for sim in sims:
+        sim.set_frame_rate(rate_vector(sim))
+        sim.advance(1)
+    barrier.wait()
+    t = time.perf_counter()
+    for sim in sims:
+        sim.run(BATCH_S)
+    return time.perf_counter() - t
+
+
+def batch_throughput(dev, workers: int = 2) -> float:
+    with mp.Manager() as manager:
+        barrier = manager.Barrier(workers)
+        jobs = [(dev, range(k * BATCH_DEVICES, (k + 1) * BATCH_DEVICES), barrier)
+                for k in range(workers)]
+        with mp.get_context('spawn').Pool(workers) as pool:
+            walls = pool.map(_batch_worker, jobs)
+    return workers * BATCH_DEVICES * BATCH_S / max(walls)
+
+
+STARTUP = """
+import time
+t0 = time.time()
+from memsgyro_sim.sim.gyro import GyroSimulator
+GyroSimulator({name!r}, seed=0).advance(1)
+print(time.time() - t0)
+"""
+
+
+def startup_seconds() -> float:
+    """Launch to the first output sample of a fresh interpreter (run twice: warm cache)."""
+    code = STARTUP.format(name=DEVICE)
+    for _ in range(2):
+        t0 = time.time()
+        subprocess.run([sys.executable, '-c', code], check=True, capture_output=True)
+        wall = time.time() - t0
+    return wall
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap.add_argument('--steps-per-period', type=int, default=STEPS_PER_PERIOD,
+                    help=f'integrator steps per drive period (default {STEPS_PER_PERIOD})')
+    args = ap.parse_args()
+    try:
+        dev = device(args.steps_per_period)
+    except DeviceError as err:
+        sys.exit(f'bench: {err}')
+    n_sub = GyroSimulator(dev, noise=False).n_sub
+    print(f'{DEVICE}: {args.steps_per_period} steps per drive period, {n_sub} per output '
+          f'sample', flush=True)
+    startup = startup_seconds()
+    print(f'start-up to the first sample (warm cache): {startup:.2f} s', flush=True)
+    rtf = closed_loop_rtf(dev)
+    print(f'closed loop, noise on: real-time factor {rtf:.1f}', flush=True)
+    errors, ref_per_s = accuracy(dev)
+    print(f'open loop vs DOP853 (rtol 1e-10) over {ACCURACY_S * 1e3:.0f} ms: '
+          + ', '.join(f'{k} {v:.2e}' for k, v in errors.items())
+          + f'; reference {ref_per_s:.1f} s per simulated s', flush=True)
+    batch = batch_throughput(dev)
+    print(f'batch, 2 processes: {batch:.0f} device-s per wall s', flush=True)
+    print(json.dumps({'rtf': round(rtf, 1), 'speedup_vs_reference': round(rtf * ref_per_s),
+                      'max_rel_error': float(f'{max(errors.values()):.3g}'),
+                      'batch_device_s_per_s': round(batch, 1), 'startup_s': round(startup, 2),
+                      'steps_per_drive_period': args.steps_per_period}))
+
+
+if __name__ == '__main__':
+    main()
