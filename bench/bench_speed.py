@@ -3,11 +3,11 @@
 Measured in one run, on this machine:
 - rtf: closed-loop drive (PLL/AGC), thermomechanical and readout noise on, a 1 rad/s rate
   about the input axis; 2 s of simulated time after a 0.2 s lock, advanced in 0.1 s chunks.
-- max_rel_error: at the operating point (noise off, 1 rad/s, drive locked by the closed
-  loop, then held at its AC voltage in open loop), 50 ms of the drive (z) and sense (y)
-  states against `reference_solution` (DOP853, rtol 1e-10) from the same state under the
-  same voltage: max over the 1 kHz samples of |error| / amplitude, both taken as
-  sqrt(dx^2 + (dv / w)^2) (amplitude and phase together).
+- max_rel_error: at the operating point (noise off, 1 rad/s, the drive locked by the closed
+  loop, then held at the NCO's last voltage as a direct-drive sine), 50 ms of the drive (z)
+  and sense (y) states against `reference_solution` (DOP853, rtol 1e-10) from the same
+  state under the same voltage: max over the 1 kHz samples of |error| / amplitude, both
+  taken as sqrt(dx^2 + (dv / w)^2) (amplitude and phase together).
 - speedup_vs_reference: the reference's wall time per simulated second over the fast
   closed loop's.
 - batch_device_s_per_s: device-seconds simulated per wall second by two worker processes
@@ -39,7 +39,7 @@ from memsgyro_sim.model.device import DeviceError, device_from_dict, device_yaml
 from memsgyro_sim.sim.gyro import GyroSimulator
 from memsgyro_sim.sim.inputs import Inputs
 from memsgyro_sim.sim.integrator import reference_solution
-from memsgyro_sim.sim.waveforms import Constant
+from memsgyro_sim.sim.waveforms import Constant, Sine
 
 DEVICE = 'midos_gyro'
 STEPS_PER_PERIOD = 5         # Lawson-DP5 with the rate in L: 3.3e-5 (docs/performance.md)
@@ -72,25 +72,6 @@ def closed_loop_rtf(dev) -> float:
     return RUN_S / (time.perf_counter() - t)
 
 
-class OpenLoopDrive:
-    """The open-loop NCO drive as a waveform: V_dc, plus V_ac sin(w t) from the end of the
-    first step (the loop sets the AC amplitude after each step)."""
-
-    def __init__(self, sim: GyroSimulator):
-        self.vdc, self.vac = sim.commands['drive_bias'], sim.commands['drive_voltage']
-        f = sim.config.drive.frequency or sim.response.drive_frequency   # the NCO's
-        self.w, self.t_on = 2 * np.pi * f, sim.h
-
-    def __call__(self, t):
-        return self.vdc + (self.vac * np.sin(self.w * t) if t >= self.t_on else 0.0)
-
-    def derivative(self, t):
-        return 0.0
-
-    def breakpoints(self, t0, t1):
-        return [self.t_on] if t0 < self.t_on < t1 else []
-
-
 def state_errors(sim: GyroSimulator, fast: np.ndarray, ref: np.ndarray) -> dict:
     """{drive, sense: max |error| / amplitude} with sqrt(dx^2 + (dv / w)^2) for both."""
     w, y_eq = sim.response.omega, sim.response.y_eq
@@ -106,17 +87,23 @@ def accuracy(dev) -> tuple[dict, float]:
     """(errors, reference wall seconds per simulated second) over ACCURACY_S."""
     lock = GyroSimulator(dev, noise=False)
     lock.set_frame_rate(rate_vector(lock))
-    v_ac = float(lock.run(LOCK_S).agc_voltage[-1])
-    sim = GyroSimulator(dev, noise=False, drive_mode='open_loop')
-    sim.set_frame_rate(rate_vector(sim))
-    sim.set_drive_voltage(v_ac)
+    s = lock.run(LOCK_S)
     y0 = lock.state
+    # Hold the drive as the NCO left it: V_dc + V_ac sin(w t + phi), phi the drive's phase
+    # (the PLL locks z - z_eq = X cos(phi)).
+    i, w = lock.response.drive_index, 2 * np.pi * s.drive_frequency[-1]
+    phase = np.arctan2(-y0[6 + i] / w, y0[i] - lock.response.y_eq[i])
+    drive = Sine(lock.commands['drive_bias'], float(s.agc_voltage[-1]),
+                 float(s.drive_frequency[-1]), float(np.degrees(phase)))
+    sim = GyroSimulator(dev, noise=False, drive_mode='direct')
+    sim.set_frame_rate(rate_vector(sim))
     sim.reset(y0)
+    sim.set_drive_waveform(drive)
     s = sim.run(ACCURACY_S)
     fast = np.c_[s.position, s.velocity]
     m = sim.model
     volts = {name: Constant(float(v)) for name, v in zip(m.source_names, sim.response.volts)}
-    volts[sim.config.drive.source] = OpenLoopDrive(sim)
+    volts[sim.config.drive.source] = drive
     frame = tuple(Constant(float(v)) for v in rate_vector(sim))
     inputs = Inputs(m.source_names, volts, frame_rate=frame)
     t = time.perf_counter()
@@ -184,8 +171,8 @@ def main() -> None:
     rtf = closed_loop_rtf(dev)
     print(f'closed loop, noise on: real-time factor {rtf:.1f}', flush=True)
     errors, ref_per_s = accuracy(dev)
-    print(f'open loop vs DOP853 (rtol 1e-10) over {ACCURACY_S * 1e3:.0f} ms: '
-          + ', '.join(f'{k} {v:.2e}' for k, v in errors.items())
+    print(f'held drive vs DOP853 (rtol 1e-10), {ACCURACY_S * 1e3:.0f} ms at the operating '
+          'point: ' + ', '.join(f'{k} {v:.2e}' for k, v in errors.items())
           + f'; reference {ref_per_s:.1f} s per simulated s', flush=True)
     batch = batch_throughput(dev)
     print(f'batch, 2 processes: {batch:.0f} device-s per wall s', flush=True)

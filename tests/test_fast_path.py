@@ -1,0 +1,192 @@
+"""The fast path (issue 6) against independent references.
+
+1. GyroSimulator's compiled loop (Lawson-DP5 about the operating point with the frame rate
+   in the exact part, noise off) against `reference_solution` (scipy DOP853, rtol 1e-10)
+   driven by the same voltage: midos_gyro in direct drive with a sine at the drive
+   resonance, 1 rad/s about x, 20 ms from rest. Error of the drive (z) and sense (y)
+   coordinates: max over the 1 kHz samples from 2 ms on of sqrt(dx^2 + (dv / w)^2) over
+   the same of the reference's motion (amplitude and phase together). Measured at 8 steps
+   per drive period (the coarsest the schema allows): z 3.0e-7, y 1.6e-6. Tolerance 1e-5:
+   6x the larger, 10x below the 1e-4 of the issue; a first-order slip (an input at the
+   wrong stage time, the rate left out of the split) gives >1e-4 here.
+2. The electrostatic load's tilt-adaptive Gauss order against the electrode's full order
+   (the device's `quadrature`), to round-off (2e-15 of the load), over tilts that change
+   the gap across an electrode by 1e-11 to 0.3 of itself; and, for an untilted plate,
+   against the closed form eps0 A V^2 / (2 g^2).
+3. The smallest gap fraction is the exact corner minimum of the rigid plate, computed here
+   with scipy's rotations from the electrode's YAML extent.
+4. Rearrangements of the Lawson step give the same steps: L split into uncoupled halves vs
+   kept whole, and the factored vs the pairwise form, over 200 steps. The drive and sense
+   coordinates agree to round-off (measured 2e-15, 4e-15; asserted 1e-12); every
+   coordinate within 2e-8 of its typical magnitude (asserted 1e-7): the split leaves
+   couplings below 1e-12 to N, and they stir the stiff axial mode at that level.
+5. Noise is drawn step by step inside the loop: a seed gives the same run however it is
+   split into advance() calls.
+"""
+
+import math
+
+import numpy as np
+import pytest
+import yaml
+from scipy.spatial.transform import Rotation
+
+from memsgyro_sim.analysis.equilibrium import state_scales
+from memsgyro_sim.model.assembly import DeviceModel
+from memsgyro_sim.model.device import device_from_dict, device_yaml_text, load_device
+from memsgyro_sim.model.dynamics import Dynamics
+from memsgyro_sim.model.electrostatics import electrostatic_load, min_gap_fraction
+from memsgyro_sim.sim import integrator
+from memsgyro_sim.sim.gyro import GyroSimulator
+from memsgyro_sim.sim.inputs import Inputs
+from memsgyro_sim.sim.integrator import DP5, LawsonPropagators, lawson_steps, reference_solution
+from memsgyro_sim.sim.waveforms import Constant, Sine
+
+EPS0 = 8.8541878128e-12     # F/m, CODATA 2018
+RATE_X = 1.0                # rad/s
+DURATION = 0.02             # s
+TOL_LOOP = 1e-5
+TOL_ROUNDOFF = 2e-15
+
+
+def midos(steps_per_period=8):
+    data = yaml.safe_load(device_yaml_text('midos_gyro'))
+    data['gyro']['steps_per_drive_period'] = steps_per_period
+    return device_from_dict(data)
+
+
+def motion_error(sim, fast, ref, i):
+    w, eq = sim.response.omega, sim.response.y_eq[i]
+    err = np.hypot(fast[:, i] - ref[:, i], (fast[:, 6 + i] - ref[:, 6 + i]) / w)
+    amp = np.hypot(ref[:, i] - eq, ref[:, 6 + i] / w)
+    return float(np.max(err[2:] / amp[2:]))
+
+
+# --- 1. the gyro loop against DOP853 ----------------------------------------------------------
+
+def test_gyro_loop_matches_the_reference_under_the_same_drive():
+    sim = GyroSimulator(midos(), noise=False, drive_mode='direct')
+    sim.set_frame_rate([RATE_X, 0.0, 0.0])
+    sim.reset()
+    drive = Sine(sim.commands['drive_bias'], 0.05, sim.response.drive_frequency)
+    sim.set_drive_waveform(drive)
+    s = sim.run(DURATION)
+    volts = {n: Constant(float(v)) for n, v in zip(sim.model.source_names, sim.response.volts)}
+    volts['drive'] = drive
+    inputs = Inputs(sim.model.source_names, volts,
+                    frame_rate=(Constant(RATE_X), Constant(0.0), Constant(0.0)))
+    ref = reference_solution(sim.dyn, inputs, np.r_[0.0, s.t], y0=sim.response.y_eq)
+    fast = np.c_[s.position, s.velocity]
+    e = {name: motion_error(sim, fast, ref.y[1:], i) for name, i in
+         (('z', sim.response.drive_index), ('y', sim.response.sense_index))}
+    print(f'{sim.n_sub} steps per ms: {e}')
+    assert max(e.values()) < TOL_LOOP
+
+
+# --- 2. and 3. electrostatics ------------------------------------------------------------------
+
+@pytest.fixture(scope='module')
+def midos_dyn():
+    return Dynamics(DeviceModel.from_device(load_device('midos_gyro')))
+
+
+def rows(R):
+    return tuple(tuple(float(v) for v in r) for r in R)
+
+
+def tilted_states(rng, n):
+    """(rotation, displacement): angles log-uniform over 1e-13..6e-3 rad, so that a tilt
+    changes the bottom electrode's gap across it by 1e-11..0.3 of itself."""
+    for _ in range(n):
+        angles = rng.choice([-1, 1], 3) * 10.0 ** rng.uniform(-13, np.log10(6e-3), 3)
+        q = rng.uniform(-0.5e-6, 0.5e-6, 3)
+        yield Rotation.from_euler('XYZ', angles).as_matrix(), q
+
+
+def test_adaptive_gauss_order_matches_the_full_order(midos_dyn):
+    el = midos_dyn.model.electrodes
+    full = el.kernel_args[:-1] + (np.zeros_like(el.tau_limits),)   # no tilt is small enough
+    volts = np.array([5.0, 3.0])
+    rng = np.random.default_rng(1)
+    for R, q in tilted_states(rng, 300):
+        F, T = electrostatic_load(rows(R), tuple(q), el.kernel_args, volts, 0.025)
+        Ff, Tf = electrostatic_load(rows(R), tuple(q), full, volts, 0.025)
+        scale = np.abs(Ff).max()
+        arm = np.abs(el.center).max() + np.abs(el.half).max()
+        assert np.abs(np.subtract(F, Ff)).max() < TOL_ROUNDOFF * scale
+        assert np.abs(np.subtract(T, Tf)).max() < TOL_ROUNDOFF * scale * arm
+
+
+def test_untilted_plate_force_is_the_parallel_plate_closed_form(midos_dyn):
+    el = midos_dyn.model.electrodes
+    dz = -1.3e-6                                 # towards the bottom electrode (gap 10 um)
+    F, _ = electrostatic_load(rows(np.eye(3)), (0.0, 0.0, dz), el.kernel_args,
+                              np.array([7.0, 0.0]), 0.025)
+    area, gap = 1e-3 * 1e-3, 10e-6 + dz
+    assert F[2] == pytest.approx(-EPS0 * area * 49.0 / (2 * gap ** 2), rel=1e-14)
+
+
+def test_min_gap_fraction_is_the_corner_minimum(midos_dyn):
+    dev = load_device('midos_gyro')
+    cg = midos_dyn.model.cg
+    rng = np.random.default_rng(2)
+    faces = {'bottom': (2, -1.0, 0.0), 'y+': (1, 1.0, 600e-6), 'y-': (1, -1.0, -600e-6)}
+    for R, q in tilted_states(rng, 50):
+        expected = np.inf
+        for e in dev.electrodes:
+            axis, sign, plane = faces[e.face]
+            spans = [e.extent[k] for k in ('xyz'[a] for a in range(3) if a != axis)]
+            for u in spans[0]:
+                for v in spans[1]:
+                    p = np.insert(np.array([u, v]), axis, plane) - cg
+                    g = e.gap - sign * (R @ p + q - p)[axis]
+                    expected = min(expected, g / e.gap)
+        got = min_gap_fraction(rows(R), tuple(q), midos_dyn.model.electrodes.kernel_args)
+        assert got == pytest.approx(expected, rel=1e-12, abs=1e-15)
+
+
+# --- 4. exact rearrangements of the Lawson step -----------------------------------------------
+
+def steps(dyn, prop, n=200):
+    """n Lawson steps from a displaced state at 5 V on the drive, 1 rad/s about x."""
+    s = len(prop.c)
+    y = np.zeros(12)
+    y[5], y[4], y[0] = 1e-6, 3e-8, 1e-7
+    volts = np.tile([5.0, 0.0], (n, s, 1))
+    frame = np.zeros((n, s, 3))
+    rate = frame.copy()
+    rate[:, :, 0] = RATE_X
+    out = np.empty((n, 12))
+    lawson_steps(y, np.zeros(12), prop.h, prop.args, dyn.kernel_args,
+                 np.zeros((n,) + dyn.zero_noise.shape), 0.0, volts, frame, rate, frame, out,
+                 prop.work())
+    return out
+
+
+def test_uncoupled_halves_and_pairwise_form_are_the_same_step(midos_dyn, monkeypatch):
+    L = midos_dyn.model.linear_system()
+    h = 1.0 / (8 * 1988.0)
+    scales = state_scales(midos_dyn)
+    halves = LawsonPropagators(L, h, DP5, scales)
+    whole = LawsonPropagators(L, h, DP5)
+    monkeypatch.setattr(integrator, 'FACTORED_GROWTH_LIMIT', 0.0)
+    pairwise = LawsonPropagators(L, h, DP5)
+    assert not halves.coupled and whole.coupled and halves.factored and not pairwise.factored
+    a, b, c = (steps(midos_dyn, p) for p in (halves, whole, pairwise))
+    for other, name in ((a, 'halves'), (c, 'pairwise')):
+        d = np.abs(other - b).max(axis=0)
+        print(name, 'vs whole, factored: z, y', d[[5, 4]] / np.abs(b[:, [5, 4]]).max(axis=0),
+              'all / scales', (d / scales).max())
+        assert np.all(d[[5, 4]] <= 1e-12 * np.abs(b[:, [5, 4]]).max(axis=0))
+        assert np.all(d <= 1e-7 * scales)
+
+
+# --- 5. noise --------------------------------------------------------------------------------
+
+def test_a_seed_gives_the_same_run_however_it_is_split():
+    one, two = GyroSimulator(midos(), seed=5), GyroSimulator(midos(), seed=5)
+    a = one.advance(7)
+    b1, b2 = two.advance(3), two.advance(4)
+    assert np.array_equal(a.rate, np.r_[b1.rate, b2.rate])
+    assert np.array_equal(a.position, np.r_[b1.position, b2.position])
+    assert math.isfinite(a.rate[-1]) and np.std(a.position[:, 4]) > 0
