@@ -177,10 +177,10 @@ def electrostatic_load(R, q, electrodes, volts, g_floor):
         g_c, d1, d2 = gap_shape(c, (center[e, 0], center[e, 1], center[e, 2]),
                                (plane_axes[e, 0], plane_axes[e, 1]), (half[e, 0], half[e, 1]))
         n = order[e]
-        if g_c - abs(d1) - abs(d2) > 0.0:
-            tau = max(abs(d1) / (g_c - abs(d2)), abs(d2) / (g_c - abs(d1)))
+        e1, e2 = abs(d1), abs(d2)
+        if g_c - e1 - e2 > 0.0:     # tau = max(e1 / (g_c - e2), e2 / (g_c - e1)) <= limit
             for k in range(1, min(n, tau_limits.shape[0] - 1) + 1):
-                if tau <= tau_limits[k]:
+                if e1 <= tau_limits[k] * (g_c - e2) and e2 <= tau_limits[k] * (g_c - e1):
                     n = k
                     break
         floor = g_floor * gap[e]

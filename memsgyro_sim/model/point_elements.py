@@ -28,27 +28,20 @@ def element_kinds(K: np.ndarray, C: np.ndarray) -> np.ndarray:
 
 
 @kernel(inline=True)
-def _row(M, i, r, v):
-    """Row r of element i's 6x6 matrix M times the 6-tuple v."""
-    return (M[i, r, 0] * v[0] + M[i, r, 1] * v[1] + M[i, r, 2] * v[2] + M[i, r, 3] * v[3]
-            + M[i, r, 4] * v[4] + M[i, r, 5] * v[5])
-
-
-@kernel(inline=True)
-def _pick6(t, r):
-    """t[r] for a 6-tuple and a run-time index r."""
-    if r < 3:
-        return t[0] if r == 0 else (t[1] if r == 1 else t[2])
-    return t[3] if r == 3 else (t[4] if r == 4 else t[5])
-
-
-@kernel(inline=True)
-def _load(K, C, kind, noise, i, r, eps, rate):
-    """Component r of element i's load noise - K eps - C eps_dot (eps, rate: 6-tuples)."""
-    if kind == DIAGONAL:
-        return noise[i, r] - K[i, r, r] * _pick6(eps, r) - C[i, r, r] * _pick6(rate, r)
-    f = noise[i, r] - _row(K, i, r, eps)
-    return f if kind == UNDAMPED else f - _row(C, i, r, rate)
+def _times(M, i, v):
+    """Element i's 6x6 matrix M times the 6-tuple v."""
+    return (M[i, 0, 0] * v[0] + M[i, 0, 1] * v[1] + M[i, 0, 2] * v[2] + M[i, 0, 3] * v[3]
+            + M[i, 0, 4] * v[4] + M[i, 0, 5] * v[5],
+            M[i, 1, 0] * v[0] + M[i, 1, 1] * v[1] + M[i, 1, 2] * v[2] + M[i, 1, 3] * v[3]
+            + M[i, 1, 4] * v[4] + M[i, 1, 5] * v[5],
+            M[i, 2, 0] * v[0] + M[i, 2, 1] * v[1] + M[i, 2, 2] * v[2] + M[i, 2, 3] * v[3]
+            + M[i, 2, 4] * v[4] + M[i, 2, 5] * v[5],
+            M[i, 3, 0] * v[0] + M[i, 3, 1] * v[1] + M[i, 3, 2] * v[2] + M[i, 3, 3] * v[3]
+            + M[i, 3, 4] * v[4] + M[i, 3, 5] * v[5],
+            M[i, 4, 0] * v[0] + M[i, 4, 1] * v[1] + M[i, 4, 2] * v[2] + M[i, 4, 3] * v[3]
+            + M[i, 4, 4] * v[4] + M[i, 4, 5] * v[5],
+            M[i, 5, 0] * v[0] + M[i, 5, 1] * v[1] + M[i, 5, 2] * v[2] + M[i, 5, 3] * v[3]
+            + M[i, 5, 4] * v[4] + M[i, 5, 5] * v[5])
 
 
 @kernel(inline=True)
@@ -64,19 +57,33 @@ def element_load(R, phi, q, q_dot, omega_frame, rho, K, C, kinds, noise):
     for i in range(rho.shape[0]):
         r = (rho[i, 0], rho[i, 1], rho[i, 2])
         p = matvec(R, r)
-        v = cross(omega_frame, p)
         eps = (p[0] + q[0] - r[0], p[1] + q[1] - r[1], p[2] + q[2] - r[2],
                phi[0], phi[1], phi[2])
-        rate = (q_dot[0] + v[0], q_dot[1] + v[1], q_dot[2] + v[2],
-                omega_frame[0], omega_frame[1], omega_frame[2])
         kind = kinds[i]
-        f = (_load(K, C, kind, noise, i, 0, eps, rate), _load(K, C, kind, noise, i, 1, eps, rate),
-             _load(K, C, kind, noise, i, 2, eps, rate))
-        m = cross(p, f)
-        F0 += f[0]
-        F1 += f[1]
-        F2 += f[2]
-        T0 += m[0] + _load(K, C, kind, noise, i, 3, eps, rate)
-        T1 += m[1] + _load(K, C, kind, noise, i, 4, eps, rate)
-        T2 += m[2] + _load(K, C, kind, noise, i, 5, eps, rate)
+        if kind == UNDAMPED:
+            d = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+            k = _times(K, i, eps)
+        else:
+            v = cross(omega_frame, p)
+            rate = (q_dot[0] + v[0], q_dot[1] + v[1], q_dot[2] + v[2],
+                    omega_frame[0], omega_frame[1], omega_frame[2])
+            if kind == DIAGONAL:
+                k = (K[i, 0, 0] * eps[0], K[i, 1, 1] * eps[1], K[i, 2, 2] * eps[2],
+                     K[i, 3, 3] * eps[3], K[i, 4, 4] * eps[4], K[i, 5, 5] * eps[5])
+                d = (C[i, 0, 0] * rate[0], C[i, 1, 1] * rate[1], C[i, 2, 2] * rate[2],
+                     C[i, 3, 3] * rate[3], C[i, 4, 4] * rate[4], C[i, 5, 5] * rate[5])
+            else:
+                k = _times(K, i, eps)
+                d = _times(C, i, rate)
+        # f = noise - K eps - C eps_dot
+        f0 = noise[i, 0] - k[0] - d[0]
+        f1 = noise[i, 1] - k[1] - d[1]
+        f2 = noise[i, 2] - k[2] - d[2]
+        m = cross(p, (f0, f1, f2))
+        F0 += f0
+        F1 += f1
+        F2 += f2
+        T0 += m[0] + noise[i, 3] - k[3] - d[3]
+        T1 += m[1] + noise[i, 4] - k[4] - d[4]
+        T2 += m[2] + noise[i, 5] - k[5] - d[5]
     return (F0, F1, F2), (T0, T1, T2)

@@ -32,7 +32,7 @@ from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
 from memsgyro_sim.analysis.equilibrium import state_scales
-from memsgyro_sim.jit import kernel
+from memsgyro_sim.jit import kernel, kernel_by_type
 from memsgyro_sim.model.dynamics import Dynamics
 from memsgyro_sim.model.equations_of_motion import gap_fraction, rhs
 from memsgyro_sim.sim.inputs import Inputs
@@ -111,10 +111,21 @@ def coordinate_halves(L: np.ndarray, scales: np.ndarray):
     return None
 
 
-def _blocks(M: np.ndarray) -> np.ndarray:
-    """A permuted 12 x 12 matrix as 2 x 2 blocks of 6 x 6, transposed within each block:
-    out[bo, bi, k, r] = M[6 bo + r, 6 bi + k]."""
-    return np.ascontiguousarray(M.reshape(2, 6, 2, 6).transpose(0, 2, 3, 1))
+def _layout(M: np.ndarray, halves: bool, rates_only: bool = False,
+            accel_rows: bool = False) -> np.ndarray:
+    """A permuted 12 x 12 matrix as the kernel stores it, transposed (columns first).
+
+    Whole: (12, 12), out[k, r] = M[r, k]. Halves: the two diagonal 6 x 6 blocks,
+    (2, 6, 6), out[b, k, r] = M[6 b + r, 6 b + k]. rates_only keeps the columns of the rate
+    slots (whole: 6..11; each half: its last three), accel_rows the rows of the rate slots.
+    """
+    if not halves:
+        T = M.T
+        T = T[6:] if rates_only else T
+        return np.ascontiguousarray(T[:, 6:] if accel_rows else T)
+    B = np.stack([M[6 * b:6 * b + 6, 6 * b:6 * b + 6].T for b in range(2)])
+    B = B[:, 3:] if rates_only else B
+    return np.ascontiguousarray(B[:, :, 3:] if accel_rows else B)
 
 
 class LawsonPropagators:
@@ -127,11 +138,12 @@ class LawsonPropagators:
     exponentials, for devices whose damping would make e^{-c h L} grow beyond
     FACTORED_GROWTH_LIMIT over a step.
 
-    The kernel works in a permuted state order of two blocks, [positions, rates] of three
-    coordinates each; with `scales` (the states' typical magnitudes) given and L splitting
-    into two uncoupled halves (`coordinate_halves`), those are the blocks and every
-    product skips the zero off-diagonal blocks. Matrices are stored as `_blocks`; those
-    acting on N keep only its rate slots (N is zero in the kinematic rows).
+    With `scales` (the states' typical magnitudes) given and L splitting into two
+    uncoupled halves (`coordinate_halves`), the kernel works in a permuted order of two
+    blocks, [positions, rates] of three coordinates each, and every product is two 6 x 6
+    ones; otherwise in the natural order with 12 x 12 products. The layout (`_layout`) is
+    told apart by the arrays' dimensions, so each compiles to its own straight-line code.
+    Those acting on N keep only its rate columns (N is zero in the kinematic rows).
     """
 
     def __init__(self, L: np.ndarray, h: float, tableau: Tableau, scales=None):
@@ -141,16 +153,19 @@ class LawsonPropagators:
         if not (h > 0 and np.isfinite(h)):
             raise ValueError(f'time step must be > 0 s, got {h}')
         self.h, self.tableau = float(h), tableau
-        halves = None if scales is None else coordinate_halves(L, np.asarray(scales, float))
-        self.coupled = halves is None
-        first, second = ([0, 1, 2], [3, 4, 5]) if halves is None else halves
-        if halves is not None:
+        split = None if scales is None else coordinate_halves(L, np.asarray(scales, float))
+        self.coupled = split is None
+        if split is None:
+            self.perm = np.arange(12)
+        else:
+            first, second = split
             for a in first:
                 for b in second:
                     L[6 + a, b] = L[6 + a, 6 + b] = L[6 + b, a] = L[6 + b, 6 + a] = 0.0
+            self.perm = np.array(first + [6 + d for d in first] + second
+                                 + [6 + d for d in second], np.int64)
         self.L = L
-        self.perm = np.array(first + [6 + d for d in first] + second + [6 + d for d in second],
-                             np.int64)
+        halves = not self.coupled
         Lp = L[np.ix_(self.perm, self.perm)]
         c = np.array(tableau.c)
         s = len(c)
@@ -164,23 +179,24 @@ class LawsonPropagators:
 
         def ex(t):
             if t not in cache:
-                cache[t] = _blocks(expm(t * h * Lp))
+                cache[t] = expm(t * h * Lp)
             return cache[t]
 
         self.c, self.a = c, a
         t = np.r_[c, 1.0]                           # stage times, then the step's end
-        self.Pt = np.ascontiguousarray([ex(ti) for ti in t])
+        self.Pt = np.ascontiguousarray([_layout(ex(ti), halves) for ti in t])
         if self.factored:
-            self.Nt = np.ascontiguousarray([ex(-ci)[:, :, 3:] for ci in c])[:, None]
+            self.Nt = np.ascontiguousarray(
+                [_layout(ex(-ci), halves, rates_only=True) for ci in c])[:, None]
         else:
-            self.Nt = np.zeros((s + 1, s, 2, 2, 3, 6))   # [i, j]: into stage i (s: end) from j
+            shape = _layout(Lp, halves, rates_only=True).shape
+            self.Nt = np.zeros((s + 1, s) + shape)  # [i, j]: into stage i (s: end) from j
             for i in range(s + 1):
                 for j in range(i):
                     if a[i, j] != 0.0:
-                        self.Nt[i, j] = ex(t[i] - c[j])[:, :, 3:]
-        self.Lt = np.ascontiguousarray(_blocks(Lp)[:, :, :, 3:])   # the acceleration rows
-        self.args = (self.c, self.a, self.factored, self.coupled, self.perm, self.Pt, self.Nt,
-                     self.Lt)
+                        self.Nt[i, j] = _layout(ex(t[i] - c[j]), halves, rates_only=True)
+        self.Lt = _layout(Lp, halves, accel_rows=True)
+        self.args = (self.c, self.a, self.factored, self.perm, self.Pt, self.Nt, self.Lt)
 
     def work(self) -> np.ndarray:
         """A scratch buffer for `lawson_step`."""
@@ -191,30 +207,85 @@ class LawsonPropagators:
         return t0 + self.h * (np.arange(n)[:, None] + self.c[None, :])
 
 
-@kernel(inline=True)
-def _mul(Mt, v, out, coupled):
-    """out = M v for M as `_blocks` (the off-diagonal blocks only if coupled)."""
-    for bo in range(2):
-        for r in range(6):
-            out[6 * bo + r] = 0.0
-        for bi in range(2):
-            if bi == bo or coupled:
-                for k in range(6):
-                    vk = v[6 * bi + k]
-                    for r in range(6):
-                        out[6 * bo + r] += Mt[bo, bi, k, r] * vk
+def _mul(Mt, v, out):
+    """out = M v for M as `_layout` (whole or halves); compiled, see `_mul_impl`."""
 
 
-@kernel(inline=True)
-def _mul_add_rates(Mt, alpha, v, out, coupled):
-    """out += alpha M v for v nonzero in the rate slots only; M's rate columns as `_blocks`."""
-    for bo in range(2):
-        for bi in range(2):
-            if bi == bo or coupled:
-                for k in range(3):
-                    vk = alpha * v[6 * bi + 3 + k]
-                    for r in range(6):
-                        out[6 * bo + r] += Mt[bo, bi, k, r] * vk
+def _mul_add_rates(Mt, alpha, v, out):
+    """out += alpha M v for v nonzero in the rate slots only, M's rate columns as
+    `_layout`; compiled, see `_mul_add_rates_impl`."""
+
+
+def _remainder(Lt, F, perm, U, out):
+    """out = N = f - L u in the rate slots, zero in the position slots (the kinematic rows
+    are exact); F is f in the natural order, L's acceleration rows as `_layout`."""
+
+
+@kernel_by_type(_mul)
+def _mul_impl(Mt, v, out):
+    if Mt.ndim == 2:
+        def whole(Mt, v, out):
+            for r in range(12):
+                out[r] = 0.0
+            for k in range(12):
+                vk = v[k]
+                for r in range(12):
+                    out[r] += Mt[k, r] * vk
+        return whole
+
+    def halves(Mt, v, out):
+        for b in range(2):
+            for r in range(6):
+                out[6 * b + r] = 0.0
+            for k in range(6):
+                vk = v[6 * b + k]
+                for r in range(6):
+                    out[6 * b + r] += Mt[b, k, r] * vk
+    return halves
+
+
+@kernel_by_type(_mul_add_rates)
+def _mul_add_rates_impl(Mt, alpha, v, out):
+    if Mt.ndim == 2:
+        def whole(Mt, alpha, v, out):
+            for k in range(6):
+                vk = alpha * v[6 + k]
+                for r in range(12):
+                    out[r] += Mt[k, r] * vk
+        return whole
+
+    def halves(Mt, alpha, v, out):
+        for b in range(2):
+            for k in range(3):
+                vk = alpha * v[6 * b + 3 + k]
+                for r in range(6):
+                    out[6 * b + r] += Mt[b, k, r] * vk
+    return halves
+
+
+@kernel_by_type(_remainder)
+def _remainder_impl(Lt, F, perm, U, out):
+    if Lt.ndim == 2:
+        def whole(Lt, F, perm, U, out):
+            for r in range(6):
+                out[r] = 0.0
+                out[6 + r] = F[6 + r]
+            for k in range(12):
+                uk = U[k]
+                for r in range(6):
+                    out[6 + r] -= Lt[k, r] * uk
+        return whole
+
+    def halves(Lt, F, perm, U, out):
+        for b in range(2):
+            for r in range(3):
+                out[6 * b + r] = 0.0
+                out[6 * b + 3 + r] = F[perm[6 * b + 3 + r]]
+            for k in range(6):
+                uk = U[6 * b + k]
+                for r in range(3):
+                    out[6 * b + 3 + r] -= Lt[b, k, r] * uk
+    return halves
 
 
 @kernel(inline=True)
@@ -222,12 +293,12 @@ def lawson_step(y, y_ref, h, prop, dev, noise, volts, acc, rate, racc, work):
     """One Lawson step of size h, y updated in place; work is (s + 5, 12) scratch.
 
     Inputs at the s stage times (rows of volts, frame acceleration acc, rate, angular
-    acceleration racc); noise held over the step. In the permuted order of
-    `LawsonPropagators`, work[j] holds stage j's N (nonzero in the rate slots), or N~ in
-    the factored form; there a stage at c = 0 needs no exponential, and a last stage at
-    c = 1 none either, since e^{hL} e^{-hL} = 1 (its N is added after the final product).
+    acceleration racc); noise held over the step. In the order of `LawsonPropagators`,
+    work[j] holds stage j's N (nonzero in the rate slots), or N~ in the factored form;
+    there a stage at c = 0 needs no exponential, and a last stage at c = 1 none either,
+    since e^{hL} e^{-hL} = 1 (its N is added after the final product).
     """
-    c, a, factored, coupled, perm, Pt, Nt, Lt = prop
+    c, a, factored, perm, Pt, Nt, Lt = prop
     s = c.shape[0]
     last_at_end = factored and c[s - 1] == 1.0
     u0, U, Y, F, V = work[s], work[s + 1], work[s + 2], work[s + 3], work[s + 4]
@@ -245,32 +316,22 @@ def lawson_step(y, y_ref, h, prop, dev, noise, volts, acc, rate, racc, work):
                 for r in range(12):
                     U[r] = V[r]
             else:
-                _mul(Pt[i], V, U, coupled)
+                _mul(Pt[i], V, U)
         else:
-            _mul(Pt[i], u0, U, coupled)
+            _mul(Pt[i], u0, U)
             for j in range(i):
                 if a[i, j] != 0.0:
-                    _mul_add_rates(Nt[i, j], h * a[i, j], work[j], U, coupled)
+                    _mul_add_rates(Nt[i, j], h * a[i, j], work[j], U)
         if i == s:
             break
         for r in range(12):
             Y[perm[r]] = U[r] + y_ref[perm[r]]
         rhs(Y, dev, noise, volts[i], acc[i], rate[i], racc[i], F)
-        # N = f - L u in the rate slots (the kinematic rows are exact), into V.
-        for bo in range(2):
-            for r in range(3):
-                V[6 * bo + r] = 0.0
-                V[6 * bo + 3 + r] = F[perm[6 * bo + 3 + r]]
-            for bi in range(2):
-                if bi == bo or coupled:
-                    for k in range(6):
-                        uk = U[6 * bi + k]
-                        for r in range(3):
-                            V[6 * bo + 3 + r] -= Lt[bo, bi, k, r] * uk
+        _remainder(Lt, F, perm, U, V)
         if factored and c[i] != 0.0 and not (i == s - 1 and last_at_end):
             for r in range(12):
                 work[i, r] = 0.0
-            _mul_add_rates(Nt[i, 0], 1.0, V, work[i], coupled)
+            _mul_add_rates(Nt[i, 0], 1.0, V, work[i])
         else:
             for r in range(12):
                 work[i, r] = V[r]
