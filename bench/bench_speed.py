@@ -34,8 +34,10 @@ import time
 
 import numpy as np
 import yaml
+from annotated_types import Ge
 
 from memsgyro_sim.model.device import DeviceError, device_from_dict, device_yaml_text
+from memsgyro_sim.model.gyro_config import GyroConfig
 from memsgyro_sim.sim.gyro import GyroSimulator
 from memsgyro_sim.sim.inputs import Inputs
 from memsgyro_sim.sim.integrator import reference_solution
@@ -156,9 +158,17 @@ def startup_seconds() -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-    ap.add_argument('--steps-per-period', type=int, default=STEPS_PER_PERIOD,
-                    help=f'integrator steps per drive period (default {STEPS_PER_PERIOD})')
+    ap.add_argument('--steps-per-period', type=int, default=None,
+                    help=f'integrator steps per drive period (default {STEPS_PER_PERIOD}, or '
+                         'the smallest the device schema allows if that is more)')
     args = ap.parse_args()
+    if args.steps_per_period is None:
+        field = GyroConfig.model_fields['steps_per_drive_period']
+        least = max([m.ge for m in field.metadata if isinstance(m, Ge)], default=1)
+        args.steps_per_period = max(STEPS_PER_PERIOD, least)
+        if least > STEPS_PER_PERIOD:
+            print(f'note: the schema asks for steps_per_drive_period >= {least}; '
+                  f'{STEPS_PER_PERIOD} would do (docs/performance.md)', flush=True)
     try:
         dev = device(args.steps_per_period)
     except DeviceError as err:

@@ -1,22 +1,32 @@
 """The one compiler switch: physics kernels are plain numpy code compiled with numba.
 
 The same source runs compiled everywhere (the fast integrator and the scipy reference
-both call it), so there is one set of equations. Compiled code is cached on disk.
+both call it), so there is one set of equations. Compiled code is cached on disk. numba
+re-validates a cached kernel against its own file only, yet the code of every kernel it
+calls, from any file, is compiled into it; so at import, if any kernel source changed
+since the caches were written, all of this package's kernel caches are dropped
+(`drop_stale_caches`), and the next run recompiles them.
 
 Kernels run without numba's reference-counted runtime (NRT): they allocate nothing (callers
 pass every buffer), and so every array taken from a tuple or sliced costs nothing, where
 the runtime's atomic reference counts cost ~15 ns each and were a third of an integrator
 step. Floating-point errors follow numpy (x / 0 is inf or nan, no exception): the
-integrators detect non-finite states. `kernel(inline=True)` marks a small helper that
+integrators detect non-finite states. Arithmetic may be fused (a * b + c), reassociated
+and divide by reciprocals, which moves results only at round-off (measured: the rhs 8 %
+faster); nan and inf keep their meaning. `kernel(inline=True)` marks a small helper that
 is inlined into its callers before compilation; `kernel_by_type(stub)` registers, for the
 Python function `stub`, an implementation chosen at compile time from the argument types
 (the decorated function gets the numba types and returns the implementation).
 """
 
+from hashlib import sha256
+from pathlib import Path
+
 from numba import njit
 from numba.extending import overload
 
-_OPTIONS = dict(cache=True, nogil=True, error_model='numpy', _nrt=False, fastmath={'contract'})
+_OPTIONS = dict(cache=True, nogil=True, error_model='numpy', _nrt=False,
+                fastmath={'contract', 'reassoc', 'nsz', 'arcp'})
 
 
 def kernel(fn=None, *, inline: bool = False):
@@ -32,3 +42,26 @@ def kernel_by_type(stub):
     """Decorator: compile-time type dispatch for `stub` (inlined, same options as kernels)."""
     options = {k: v for k, v in _OPTIONS.items() if k != 'cache'}
     return overload(stub, inline='always', jit_options=options)
+
+
+def drop_stale_caches(root: Path = Path(__file__).parent) -> bool:
+    """Delete the numba caches of the package's kernel modules if any of them (or this
+    file) changed since the caches were made; returns whether it did."""
+    sources = sorted(p for p in root.rglob('*.py') if p.name == 'jit.py'
+                     or '@kernel' in p.read_text(encoding='utf-8'))
+    digest = sha256(b''.join(p.read_bytes() for p in sources)).hexdigest()
+    marker = root / '__pycache__' / 'numba-kernels.sha256'
+    if marker.is_file() and marker.read_text() == digest:
+        return False
+    try:
+        for p in sources:
+            for f in (p.parent / '__pycache__').glob(f'{p.stem}.*.nb[ic]'):
+                f.unlink(missing_ok=True)
+        marker.parent.mkdir(exist_ok=True)
+        marker.write_text(digest)
+    except OSError:      # a read-only install: its sources do not change either
+        return False
+    return True
+
+
+drop_stale_caches()
