@@ -3,8 +3,8 @@
 The same source runs compiled everywhere (the fast integrator and the scipy reference
 both call it), so there is one set of equations. Compiled code is cached on disk. numba
 re-validates a cached kernel against its own file only, yet the code of every kernel it
-calls, from any file, is compiled into it; so at import, if any kernel source changed
-since the caches were written, all of this package's kernel caches are dropped
+calls, from any file, is compiled into it; so at import the caches of every kernel module
+whose own or imported kernel sources changed since they were written are dropped
 (`drop_stale_caches`), and the next run recompiles them.
 
 Kernels run without numba's reference-counted runtime (NRT): they allocate nothing (callers
@@ -19,6 +19,7 @@ Python function `stub`, an implementation chosen at compile time from the argume
 (the decorated function gets the numba types and returns the implementation).
 """
 
+import re
 from hashlib import sha256
 from pathlib import Path
 
@@ -44,24 +45,38 @@ def kernel_by_type(stub):
     return overload(stub, inline='always', jit_options=options)
 
 
-def drop_stale_caches(root: Path = Path(__file__).parent) -> bool:
-    """Delete the numba caches of the package's kernel modules if any of them (or this
-    file) changed since the caches were made; returns whether it did."""
-    sources = sorted(p for p in root.rglob('*.py') if p.name == 'jit.py'
-                     or '@kernel' in p.read_text(encoding='utf-8'))
-    digest = sha256(b''.join(p.read_bytes() for p in sources)).hexdigest()
-    marker = root / '__pycache__' / 'numba-kernels.sha256'
-    if marker.is_file() and marker.read_text() == digest:
-        return False
-    try:
-        for p in sources:
+def drop_stale_caches(root: Path = Path(__file__).parent) -> list[str]:
+    """Delete the numba caches of every kernel module whose source, or the source of a
+    kernel module it imports (directly or not, this file included), changed since its
+    caches were made; returns those modules' names."""
+    package = root.name
+    kernels = {p: p.read_text(encoding='utf-8') for p in sorted(root.rglob('*.py'))}
+    kernels = {p: t for p, t in kernels.items() if p.name == 'jit.py' or '@kernel' in t}
+    by_name = {'.'.join((package,) + p.relative_to(root).with_suffix('').parts): p
+               for p in kernels}
+
+    def closure(p, seen):
+        seen.add(p)
+        for name, q in by_name.items():
+            if q not in seen and re.search(rf'\b(from|import) {re.escape(name)}\b', kernels[p]):
+                closure(q, seen)
+        return seen
+
+    dropped = []
+    for p in kernels:
+        digest = sha256(b''.join(q.read_bytes() for q in sorted(closure(p, set())))).hexdigest()
+        marker = p.parent / '__pycache__' / f'{p.stem}.kernels.sha256'
+        if marker.is_file() and marker.read_text() == digest:
+            continue
+        try:
             for f in (p.parent / '__pycache__').glob(f'{p.stem}.*.nb[ic]'):
                 f.unlink(missing_ok=True)
-        marker.parent.mkdir(exist_ok=True)
-        marker.write_text(digest)
-    except OSError:      # a read-only install: its sources do not change either
-        return False
-    return True
+            marker.parent.mkdir(exist_ok=True)
+            marker.write_text(digest)
+        except OSError:      # a read-only install: its sources do not change either
+            continue
+        dropped.append(p.stem)
+    return dropped
 
 
 drop_stale_caches()
