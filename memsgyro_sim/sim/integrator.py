@@ -13,9 +13,10 @@ large Lipschitz constants", SIAM J. Numer. Anal. 4:372):
     U_i = e^{c_i h L} u_n + h sum_j a_ij e^{(c_i - c_j) h L} N_j,   N_j = N(t_n + c_j h, U_j)
     u_{n+1} = e^{h L} u_n + h sum_j b_j e^{(1 - c_j) h L} N_j,      u = y - y_ref.
 
-Only forward exponentials appear (the nodes c increase), so strongly damped modes stay
-harmless. It is unconditionally stable for the linear structure and has the tableau's
-classical order in the remainder: `RK4` (Kutta 1901) for `LawsonRK4`, `DP5` (Dormand &
+`LawsonPropagators` lays the exponentials out in one of two equivalent forms (factored
+at the step start, cheaper; or pairwise, with only forward exponentials, for strongly
+damped modes). The method is unconditionally stable for the linear structure and has the
+tableau's classical order in the remainder: `RK4` (Kutta 1901) for `LawsonRK4`, `DP5` (Dormand &
 Prince 1980, J. Comput. Appl. Math. 6:19, fifth-order weights) for the gyro loop. The
 kinematic rows of L are exactly [0 1] and y_ref is at rest, so N lives in the six
 acceleration rows. `reference_solution` integrates the very same right-hand side with
