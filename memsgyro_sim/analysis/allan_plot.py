@@ -70,6 +70,18 @@ def _placement(taus: np.ndarray, tau: float, dx: float, dy: float) -> dict:
     return {'xytext': (dx, dy), 'ha': 'left'}
 
 
+def _mark(ax, info: 'AllanPlotInfo', taus, key: str, pt, text: str, marker, text_color: str,
+          offset) -> None:
+    """Mark a read-off point, record it in `info`, and label it with `text`."""
+    symbol, size, color = marker
+    ax.plot(*pt, symbol, color=color, markersize=size, markeredgecolor='k', zorder=5)
+    info.annotations[key] = text
+    info.points_deg_h[key] = pt
+    ax.annotate(text, pt, **_placement(taus, pt[0], *offset), textcoords='offset points',
+                fontsize=8, color=text_color, bbox=dict(boxstyle='round', fc='w', alpha=0.85),
+                arrowprops=dict(arrowstyle='-', color=text_color))
+
+
 def plot_allan(result: AllanResult, terms: NoiseTerms, path: str, title: str = '',
                dpi: int = 120) -> AllanPlotInfo:
     """Write a log-log Allan deviation plot [deg/h vs s] as PNG to ``path``; return what was drawn.
@@ -104,13 +116,8 @@ def plot_allan(result: AllanResult, terms: NoiseTerms, path: str, title: str = '
         ax.loglog(t_fit, rad_s_to_deg_h(n) / np.sqrt(t_fit), '-', color='tab:green', linewidth=2.5,
                   alpha=0.6)
         pt = (1.0, rad_s_to_deg_h(n))
-        ax.plot(*pt, 's', color='tab:green', markersize=9, markeredgecolor='k', zorder=5)
-        info.annotations['arw'] = _arw_text(terms)
-        info.points_deg_h['arw'] = pt
-        ax.annotate(info.annotations['arw'], pt, **_placement(taus, pt[0], 12, 12),
-                    textcoords='offset points', fontsize=8, color='darkgreen',
-                    bbox=dict(boxstyle='round', fc='w', alpha=0.85),
-                    arrowprops=dict(arrowstyle='-', color='darkgreen'))
+        _mark(ax, info, taus, 'arw', pt, _arw_text(terms), ('s', 9, 'tab:green'), 'darkgreen',
+              (12, 12))
     else:
         notes.append('N not identified: \u2264 %s rad/s/\u221aHz'
                      % fmt_value(terms.arw_upper_bound_rad_s_rthz))
@@ -123,13 +130,8 @@ def plot_allan(result: AllanResult, terms: NoiseTerms, path: str, title: str = '
         ax.loglog(t_fit, rad_s_to_deg_h(k) * np.sqrt(t_fit / 3.0), '-', color='tab:red',
                   linewidth=2.5, alpha=0.6)
         pt = (3.0, rad_s_to_deg_h(k))
-        ax.plot(*pt, 'D', color='tab:red', markersize=8, markeredgecolor='k', zorder=5)
-        info.annotations['rrw'] = _rrw_text(terms)
-        info.points_deg_h['rrw'] = pt
-        ax.annotate(info.annotations['rrw'], pt, **_placement(taus, pt[0], 12, -36),
-                    textcoords='offset points', fontsize=8, color='darkred',
-                    bbox=dict(boxstyle='round', fc='w', alpha=0.85),
-                    arrowprops=dict(arrowstyle='-', color='darkred'))
+        _mark(ax, info, taus, 'rrw', pt, _rrw_text(terms), ('D', 8, 'tab:red'), 'darkred',
+              (12, -36))
     else:
         notes.append('K not identified: \u2264 %s rad/s\u00b2/\u221aHz'
                      % fmt_value(terms.rate_random_walk_upper_bound_rad_s2_rthz))
@@ -137,13 +139,8 @@ def plot_allan(result: AllanResult, terms: NoiseTerms, path: str, title: str = '
     if terms.bias_instability_rad_s is not None:
         s_min = terms.bias_instability_rad_s * FLICKER_FACTOR
         pt = (terms.bias_instability_tau_s, rad_s_to_deg_h(s_min))
-        ax.plot(*pt, 'o', color='tab:orange', markersize=10, markeredgecolor='k', zorder=5)
-        info.annotations['bias_instability'] = _bi_text(terms)
-        info.points_deg_h['bias_instability'] = pt
-        ax.annotate(info.annotations['bias_instability'], pt, **_placement(taus, pt[0], -40, 28),
-                    textcoords='offset points', fontsize=8, color='saddlebrown',
-                    bbox=dict(boxstyle='round', fc='w', alpha=0.85),
-                    arrowprops=dict(arrowstyle='-', color='saddlebrown'))
+        _mark(ax, info, taus, 'bias_instability', pt, _bi_text(terms),
+              ('o', 10, 'tab:orange'), 'saddlebrown', (-40, 28))
     else:
         notes.append('B not identified: \u2264 %s rad/s'
                      % fmt_value(terms.bias_instability_upper_bound_rad_s))
