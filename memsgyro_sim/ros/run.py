@@ -11,14 +11,11 @@ Stamps: sim time t has the stamp ``start_ns + round(t * 1e9)``; ``start_ns`` is 
 ``start()`` (the node: the wall clock in realtime mode, 0 in fast mode, the first /clock in
 external mode).  Commands received before it are recorded at ``start_ns``.
 
-Stepping: the simulator is advanced one output period per ``advance(1)`` call.
-GyroSimulator draws its noise per call in blocks (all thermomechanical forces of the call,
-then the read-out noise, ...), so ``advance(a)`` then ``advance(b)`` is not bit-identical to
-``advance(a + b)``.  Period by period, a run's samples depend only on the seed and on the
-sample before which each command arrived, not on how a loop chunked time; a recorded
-command stream replayed into a fresh node with the same seed therefore reproduces it.
-Calling ``advance(1)`` costs no more per sample than ``advance(1000)`` (measured: 5.1 ms
-against 6.2 ms per sample for midos_gyro).
+Stepping: ``advance(n)`` is one ``GyroSimulator.advance(n)`` call.  The simulator draws its
+noise step by step in a fixed order, so ``advance(a)`` then ``advance(b)`` is bit-identical to
+``advance(a + b)``: a run's samples depend only on the seed and on the sample before which
+each command arrived, not on how a loop chunked time, and a recorded command stream replayed
+into a fresh node with the same seed reproduces it.
 """
 
 import math
@@ -116,9 +113,8 @@ class GyroRun:
         Samples with a non-finite rate, quadrature or position are counted, neither recorded
         nor published.  Applies the command timeout policy afterwards.
         """
-        from memsgyro_sim.sim.gyro import GyroSamples
         t0 = time.perf_counter()
-        samples = GyroSamples.concatenate([self.sim.advance(1) for _ in range(n)])
+        samples = self.sim.advance(n)
         self.advance_wall += time.perf_counter() - t0
         self.samples += n
         start = self.start_ns or 0

@@ -84,11 +84,6 @@ class GyroSamples:
             out[f.name] = np.zeros(shapes.get(f.name, (n,)), dtype)
         return cls(**out)
 
-    @classmethod
-    def concatenate(cls, parts: list['GyroSamples']) -> 'GyroSamples':
-        return cls(**{f.name: np.concatenate([getattr(p, f.name) for p in parts])
-                      for f in fields(cls)})
-
 
 def _finite(name: str, value, shape=None) -> np.ndarray:
     v = np.asarray(value, float)
