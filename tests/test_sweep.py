@@ -5,6 +5,7 @@ import copy
 import json
 import math
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -19,6 +20,7 @@ from scipy.constants import epsilon_0
 
 import closed_forms
 from memsgyro_sim.analysis.noise_budget import noise_budget
+from memsgyro_sim.analysis import sweep as sweep_module
 from memsgyro_sim.analysis.sweep import (SweepStoreError, prepare_sweep, read_manifest,
                                          read_table, run_sweep)
 from memsgyro_sim.analysis.sweep_metrics import EvalOptions, evaluate
@@ -288,6 +290,29 @@ def test_resume_refuses_another_sweep(tmp_path, capsys):
     assert 'holds a different sweep' in err and 'params' in err
     with pytest.raises(SweepStoreError, match='not a sweep dataset'):
         read_manifest(tmp_path)
+
+
+def test_resume_refuses_points_of_other_code(tmp_path, capsys, monkeypatch):
+    """The stored points were computed by other code (an edited copy of the package): the
+    same command is refused, naming code_sha256, and the stored table is left as it was."""
+    out = tmp_path / 'a.parquet'
+    argv = ['sweep', '--param', 'gyro.sense.dc_bias=0,1', '--metric', 'f_sense_hz',
+            '--workers', '0', '--no-progress', '--out', str(out)]
+    assert main(argv) == 0
+    stored = read_table(out)
+    other = tmp_path / 'memsgyro_sim'
+    shutil.copytree(Path(sweep_module.__file__).parents[1], other,
+                    ignore=shutil.ignore_patterns('__pycache__'))
+    assert sweep_module.code_sha256(other) == sweep_module.code_sha256()   # a plain copy
+    edited = other / 'model' / 'squeeze_film.py'
+    edited.write_text(edited.read_text() + '\n# an edit\n')
+    digest_of_copy = sweep_module.code_sha256(other)
+    assert digest_of_copy != sweep_module.code_sha256()
+    monkeypatch.setattr(sweep_module, 'code_sha256', lambda: digest_of_copy)
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert 'holds a different sweep' in err and 'code_sha256' in err
+    pd.testing.assert_frame_equal(read_table(out), stored, check_exact=True)
 
 
 def test_bad_input_runs_nothing(tmp_path, capsys):

@@ -39,6 +39,18 @@ from memsgyro_sim.sim.integrator import PullIn
 MANIFEST = '_sweep.json'
 FORMAT = 'memsgyro-sweep/1'
 MAX_BATCH = 25
+# The package's computing code: a stored point is only valid for the code that computed it.
+CODE_DIRS = ('model', 'sim', 'analysis')
+
+
+def code_sha256(root: Path = Path(__file__).parents[1]) -> str:
+    """SHA-256 over the sources of the physics, simulation and analysis code (and the
+    compiler switch `jit.py`), in path order: changes whenever the numbers might."""
+    files = sorted([root / 'jit.py'] + [f for d in CODE_DIRS for f in (root / d).rglob('*.py')])
+    digest = hashlib.sha256()
+    for f in files:
+        digest.update(f.relative_to(root).as_posix().encode() + b'\0' + f.read_bytes())
+    return digest.hexdigest()
 
 
 class SweepStoreError(ValueError):
@@ -69,7 +81,7 @@ class Sweep:
         return {'format': FORMAT, 'device': self.device,
                 'device_sha256': hashlib.sha256(text.encode()).hexdigest(),
                 **self.spec.describe(), 'metrics': list(self.metrics),
-                'options': self.options.to_dict()}
+                'options': self.options.to_dict(), 'code_sha256': code_sha256()}
 
 
 # The metrics a sweep computes without --metric: all but the (slow) time-domain ones.
