@@ -234,14 +234,16 @@ def _mul_impl(Mt, v, out):
                     out[r] += Mt[k, r] * vk
         return whole
 
+    # The halves' products read the vector first and write each entry of out once: LLVM
+    # cannot know that out and the matrix do not alias, so in-place updates would reload
+    # and store out at every term (measured: ~8 % of a gyro-loop step).
     def halves(Mt, v, out):
         for b in range(2):
+            o = 6 * b
+            v0, v1, v2, v3, v4, v5 = v[o], v[o + 1], v[o + 2], v[o + 3], v[o + 4], v[o + 5]
             for r in range(6):
-                out[6 * b + r] = 0.0
-            for k in range(6):
-                vk = v[6 * b + k]
-                for r in range(6):
-                    out[6 * b + r] += Mt[b, k, r] * vk
+                out[o + r] = (Mt[b, 0, r] * v0 + Mt[b, 1, r] * v1 + Mt[b, 2, r] * v2
+                              + Mt[b, 3, r] * v3 + Mt[b, 4, r] * v4 + Mt[b, 5, r] * v5)
     return halves
 
 
@@ -257,10 +259,10 @@ def _mul_add_rates_impl(Mt, alpha, v, out):
 
     def halves(Mt, alpha, v, out):
         for b in range(2):
-            for k in range(3):
-                vk = alpha * v[6 * b + 3 + k]
-                for r in range(6):
-                    out[6 * b + r] += Mt[b, k, r] * vk
+            o = 6 * b
+            v0, v1, v2 = alpha * v[o + 3], alpha * v[o + 4], alpha * v[o + 5]
+            for r in range(6):
+                out[o + r] += Mt[b, 0, r] * v0 + Mt[b, 1, r] * v1 + Mt[b, 2, r] * v2
     return halves
 
 
@@ -279,13 +281,13 @@ def _remainder_impl(Lt, F, perm, U, out):
 
     def halves(Lt, F, perm, U, out):
         for b in range(2):
+            o = 6 * b
+            u0, u1, u2, u3, u4, u5 = U[o], U[o + 1], U[o + 2], U[o + 3], U[o + 4], U[o + 5]
             for r in range(3):
-                out[6 * b + r] = 0.0
-                out[6 * b + 3 + r] = F[perm[6 * b + 3 + r]]
-            for k in range(6):
-                uk = U[6 * b + k]
-                for r in range(3):
-                    out[6 * b + 3 + r] -= Lt[b, k, r] * uk
+                out[o + r] = 0.0
+                out[o + 3 + r] = F[perm[o + 3 + r]] - (
+                    Lt[b, 0, r] * u0 + Lt[b, 1, r] * u1 + Lt[b, 2, r] * u2
+                    + Lt[b, 3, r] * u3 + Lt[b, 4, r] * u4 + Lt[b, 5, r] * u5)
     return halves
 
 
