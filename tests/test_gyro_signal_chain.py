@@ -156,6 +156,29 @@ def test_zero_rate_noise_matches_the_budget(source):
     assert sim.rate_variance == pytest.approx(expected ** 2, rel=1e-3)
 
 
+def test_brownian_rate_noise_does_not_depend_on_the_step():
+    # A load held over each step would lose (sin x / x)^2 of its power at f_d (x = pi f_d h):
+    # 12 % at 5 steps per drive period, 0.6 % at 24, so the rate noise would differ by 6 %
+    # (measured with the held load: 0.959). The increment drawn exactly for each step
+    # (sim/thermal_noise.py) makes the two agree.
+    std = {}
+    for steps, seed in ((5, 11), (24, 12)):
+        data = midos_data()
+        data['gyro']['steps_per_drive_period'] = steps
+        data['gyro']['noise'] = {'thermomechanical': True, 'readout': False}
+        dev = device_from_dict(data)
+        sim = GyroSimulator(dev, seed=seed)
+        sim.run(LOCK_TIME_S + 0.05)
+        std[steps] = np.std(sim.run(160.0).rate)
+        budget = noise_budget(dev, sim.bandwidth)
+        expected = budget.rate_noise_density_rad_s_rthz * math.sqrt(ENBW_BUTTER4 * sim.bandwidth)
+        # The budget takes the sense response at f_d alone; over the output band the
+        # simulation sits 1-2 % above it (6 seeds at 5 steps: 1.017 +- 0.008).
+        assert std[steps] == pytest.approx(expected, rel=0.05)
+    # 160 s of output: each std scatters by ~0.8 % between seeds, their ratio by ~1.1 %.
+    assert std[5] / std[24] == pytest.approx(1.0, rel=0.03)
+
+
 def test_a_seed_reproduces_a_run_bit_for_bit_and_another_seed_differs():
     runs = {}
     for seed in (7, 7, 8):

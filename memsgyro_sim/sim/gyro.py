@@ -4,12 +4,13 @@ The proof mass moves under the full 6-DOF equations (one Lawson-DP5 step per int
 step); the drive loop, pick-offs and demodulators run in the same compiled loop
 (`gyro_loop`). Gains, the demodulation phase and the scale factor come from the linearised
 operating point (`analysis.gyro_response`), the output-noise variance from the noise budget
-(`analysis.noise_budget`). Noise: thermomechanical force noise on every damper, drawn per
-step with covariance 2 k_B T C_i / h (the one-sided PSD 4 k_B T C_i held over a step of h,
-fluctuation-dissipation); pick-off noise with variance n_p^2 f_s / 2 per step (white up to
-the step rate's Nyquist frequency); optional drive-voltage noise likewise. One numpy
-Generator seeded once draws them step by step in a fixed order (inside the compiled loop),
-so a seed reproduces a run bit for bit, however it is split into advance() calls.
+(`analysis.noise_budget`). Noise: thermomechanical force noise on every damper (one-sided
+PSD 4 k_B T C_i, fluctuation-dissipation), whose effect over each step is drawn exactly for
+the linearised dynamics (`thermal_noise`), so its spectrum does not depend on the step;
+pick-off noise with variance n_p^2 f_s / 2 per step (white up to the step rate's Nyquist
+frequency); optional drive-voltage noise likewise. One numpy Generator seeded once draws
+them step by step in a fixed order (inside the compiled loop), so a seed reproduces a run
+bit for bit, however it is split into advance() calls.
 
 Commands are held until changed. The applied frame rate follows the commanded one through a
 critically damped second-order filter (time constant `gyro.frame_time_constant`), so the
@@ -35,6 +36,8 @@ from memsgyro_sim.model.gyro_config import DOF_NAMES
 from memsgyro_sim.sim import gyro_loop as gl
 from memsgyro_sim.sim.filters import butter_sos, butterworth_enbw
 from memsgyro_sim.sim.integrator import DP5, LawsonPropagators
+from memsgyro_sim.sim.thermal_noise import (increment_covariance, increment_factor,
+                                            input_matrix, load_directions)
 
 DRIVE_MODES = {'closed_loop': gl.MODE_CLOSED, 'open_loop': gl.MODE_OPEN,
                'direct': gl.MODE_DIRECT}
@@ -131,6 +134,12 @@ class GyroSimulator:
         self.output_period = 1.0 / self.output_rate
         self._y_ref = np.r_[resp.y_eq[:6], np.zeros(6)]
         self._scales = state_scales(self.dyn)
+        # Brownian loads: independent directions per damper, and the state's response to them.
+        kT = Boltzmann * self.device.environment.temperature
+        thermo = noise and cfg.noise.thermomechanical
+        loads = load_directions(self.model.el_C, kT) if thermo else (np.zeros(0, np.int64),
+                                                                     np.zeros((0, 6)))
+        self._noise_input = input_matrix(self.dyn, self._y_ref, resp.volts, np.zeros(3), *loads)
         self._linearise(np.zeros(3))
         wf = 1.0 / cfg.frame_time_constant
         A = np.array([[0.0, 1.0], [-wf * wf, -2.0 * wf]])
@@ -172,25 +181,16 @@ class GyroSimulator:
         p[gl.P_DEQ], p[gl.P_SEQ] = resp.y_eq[resp.drive_index], resp.y_eq[resp.sense_index]
         self._p = p
 
-        # Noise generators: per-element factors of the damping, scaled for a held step.
-        self._noise_on = {'thermomechanical': noise and cfg.noise.thermomechanical,
+        # Noise: the Brownian increment's factor comes with the propagators (_linearise).
+        self._noise_on = {'thermomechanical': thermo,
                           'readout': noise and cfg.noise.readout,
                           'drive_voltage': noise and cfg.noise.drive_voltage}
-        kT = Boltzmann * self.device.environment.temperature
-        # Independent force-noise directions: eigenvectors of each damping matrix.
-        nf_el, nf_vec = [], []
-        for i, C in enumerate(self.model.el_C):
-            lam, vec = np.linalg.eigh(0.5 * (C + C.T))
-            for k in np.flatnonzero(lam > 0):
-                nf_el.append(i)
-                nf_vec.append(vec[:, k] * np.sqrt(lam[k] * 2 * kT / h))
         nyq = np.sqrt(0.5 / h)
-        self._noise_args = (np.array([self._noise_on[k] for k in ('thermomechanical', 'readout',
-                                                                   'drive_voltage')], np.int64),
-                            np.array(nf_el, np.int64), np.array(nf_vec).reshape(-1, 6),
-                            np.array([cfg.drive.pickoff.displacement_noise,
-                                      cfg.sense.pickoff.displacement_noise]) * nyq,
-                            np.array([cfg.noise.drive_voltage_density * nyq]))
+        self._noise_flags = np.array([self._noise_on[k] for k in ('thermomechanical', 'readout',
+                                                                 'drive_voltage')], np.int64)
+        self._noise_std = (np.array([cfg.drive.pickoff.displacement_noise,
+                                     cfg.sense.pickoff.displacement_noise]) * nyq,
+                           np.array([cfg.noise.drive_voltage_density * nyq]))
         self._rng = np.random.default_rng(self.seed)
         self.budget = budget_from_response(self.dyn, resp, self.bandwidth,
                                            **self._noise_on)
@@ -284,6 +284,8 @@ class GyroSimulator:
         L = J.copy()
         L[:6] = np.c_[np.zeros((6, 6)), np.eye(6)]
         self._prop = LawsonPropagators(L, self.h, DP5, self._scales)
+        self._thermal = increment_factor(increment_covariance(L, self._noise_input, self.h),
+                                         self._scales)
         self._w_lin = w.copy()
 
     def advance(self, n: int = 1) -> GyroSamples:
@@ -304,10 +306,10 @@ class GyroSimulator:
         gl.gyro_loop(self._y, self._s, self._fr, self._zd, self._zs, self._p, self._c,
                      self._vbase, vtab, self.dyn.kernel_args, self._prop.args, self._y_ref,
                      self._phi_stage, self._phi_full, self._sos_d, self._sos_s, self._rng,
-                     self._noise_args, self._scratch, out.t, out.rate, out.quadrature,
-                     out.truth, out.drive_amplitude, out.drive_frequency, out.agc_voltage,
-                     out.locked, out.position, out.velocity, out.effort, out.pulled_in,
-                     out.min_gap_fraction)
+                     (self._noise_flags, self._thermal) + self._noise_std, self._scratch,
+                     out.t, out.rate, out.quadrature, out.truth, out.drive_amplitude,
+                     out.drive_frequency, out.agc_voltage, out.locked, out.position,
+                     out.velocity, out.effort, out.pulled_in, out.min_gap_fraction)
         return out
 
     def run(self, duration: float) -> GyroSamples:

@@ -3,9 +3,10 @@
 Per integrator step h: the drive voltage at the step's Runge-Kutta stage times comes from
 the numerically controlled oscillator (phase phi, frequency w), the frame rate from the
 critically damped command filter, and one Lawson step of the full equations
-(`integrator.lawson_step`, the single source of the dynamics) advances the body. Then the
-pick-offs read the drive and sense coordinates about their rest positions (plus white noise), and the electronics run
-at the step rate:
+(`integrator.lawson_step`, the single source of the dynamics) advances the body, plus the
+Brownian state increment drawn for the step (`thermal_noise`). Then the pick-offs read the
+drive and sense coordinates about their rest positions (plus white noise), and the
+electronics run at the step rate:
 
 - drive demodulator: 2 LPF(z cos phi), 2 LPF(z sin phi) -> amplitude a and phase error
   e = sin(delta) for z = a cos(phi + delta) (lock-in detection);
@@ -51,7 +52,7 @@ MODE_CLOSED, MODE_OPEN, MODE_DIRECT = 0, 1, 2
 def scratch(n_elements: int, n_sources: int, prop) -> tuple:
     """The buffers gyro_loop works in (kernels allocate nothing)."""
     s = len(prop.c)
-    return (np.zeros((n_elements, 6)), np.zeros((n_elements, 6)), np.empty((s, n_sources)),
+    return (np.zeros((n_elements, 6)), np.empty(12), np.empty((s, n_sources)),
             np.empty((s, 3)), np.empty((s, 3)), np.empty((s, 3)), prop.work(), np.empty(12))
 
 
@@ -76,9 +77,10 @@ def gyro_loop(y, s, fr, zd, zs, p, c, vbase, vtab, dev, prop, y_ref, phi_stage, 
     prop, y_ref: the Lawson step's propagators and linearisation point; vtab (steps,
     stages) the direct-drive waveform at the stage times, or empty; scratch from `scratch`.
     Noise, drawn from the numpy Generator rng at the start of every step in this order:
-    noise = (switches (3,) for thermomechanical, readout, drive voltage; element index
-    (m,) and 6-vector (m, 6) of each independent force-noise direction; the two pick-offs'
-    standard deviations (2,); the drive voltage's (1,)).
+    noise = (switches (3,) for thermomechanical, readout, drive voltage; the factor G
+    (12, r) of the Brownian state increment over a step, added after the step as G z for
+    r standard normals z (`thermal_noise`); the two pick-offs' standard deviations (2,);
+    the drive voltage's (1,)).
     """
     h = p[P_H]
     n_sub = int(p[P_NSUB])
@@ -86,8 +88,8 @@ def gyro_loop(y, s, fr, zd, zs, p, c, vbase, vtab, dev, prop, y_ref, phi_stage, 
     src = int(p[P_SRC])
     nodes = prop[0]
     n_st = nodes.shape[0]
-    zero_noise, el_noise, volts, acc, rate, racc, work, y_new = scratch
-    on, nf_el, nf_vec, ro_std, v_std = noise
+    zero_noise, z, volts, acc, rate, racc, work, y_new = scratch
+    on, thermal, ro_std, v_std = noise
     for i in range(n_st):
         for k in range(vbase.shape[0]):
             volts[i, k] = vbase[k]
@@ -99,15 +101,10 @@ def gyro_loop(y, s, fr, zd, zs, p, c, vbase, vtab, dev, prop, y_ref, phi_stage, 
     step = 0
     for j in range(o_t.shape[0]):
         for _ in range(n_sub):
-            # This step's noise: element forces held over it, pick-off and voltage samples.
-            if on[0]:
-                for m in range(el_noise.shape[0]):
-                    for k in range(6):
-                        el_noise[m, k] = 0.0
-                for m in range(nf_el.shape[0]):
-                    z = rng.standard_normal()
-                    for k in range(6):
-                        el_noise[nf_el[m], k] += z * nf_vec[m, k]
+            # This step's noise: the Brownian increment's normals, pick-off and voltage samples.
+            n_th = thermal.shape[1] if on[0] else 0
+            for m in range(n_th):
+                z[m] = rng.standard_normal()
             n_d = n_s = n_v = 0.0
             if on[1]:
                 n_d = rng.standard_normal() * ro_std[0]
@@ -142,8 +139,11 @@ def gyro_loop(y, s, fr, zd, zs, p, c, vbase, vtab, dev, prop, y_ref, phi_stage, 
             if s[S_PULLED] == 0.0:
                 for k in range(12):
                     y_new[k] = y[k]
-                lawson_step(y_new, y_ref, h, prop, dev, el_noise, volts, acc, rate, racc,
+                lawson_step(y_new, y_ref, h, prop, dev, zero_noise, volts, acc, rate, racc,
                             work)
+                for m in range(n_th):
+                    for k in range(12):
+                        y_new[k] += thermal[k, m] * z[m]
                 if in_contact(y_new, dev, p[P_CONTACT]) or not _finite(y_new):
                     # Pull-in: a step under the snapping force may carry the body far past
                     # the electrode; hold it where it last was free, at rest.
