@@ -111,7 +111,7 @@ class GyroConfig(StrictModel):
     sense: SenseConfig = Field(SenseConfig(), description='sense readout and demodulation')
     noise: NoiseConfig = Field(NoiseConfig(), description='noise sources')
     steps_per_drive_period: StrictInt = Field(
-        24, ge=4, le=1000, json_schema_extra=unit("1"),
+        8, ge=4, le=1000, json_schema_extra=unit("1"),
         description='integrator steps per drive period (at least; rounded up so that an '
         'output period holds a whole number of steps)')
     frame_time_constant: Real = Field(
