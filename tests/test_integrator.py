@@ -47,11 +47,11 @@ def drive_inputs(gyro):
                   frame_rate=RATE_X)
 
 
-def errors(traj, ref):
+def errors(traj, ref, signals=tuple(SIGNALS)):
     """{signal: max |error| / max |reference|} at the trajectory's times."""
     assert np.array_equal(traj.t, ref.t)
-    return {s: float(np.abs(traj.y[:, j] - ref.y[:, j]).max() / np.abs(ref.y[:, j]).max())
-            for s, j in SIGNALS.items()}
+    return {s: float(np.abs(traj.y[:, SIGNALS[s]] - ref.y[:, SIGNALS[s]]).max()
+                     / np.abs(ref.y[:, SIGNALS[s]]).max()) for s in signals}
 
 
 @pytest.fixture(scope='module')
@@ -122,7 +122,8 @@ def test_square_wave_edges_all_land(gyro):
     assert len(edges) == 12
     traj = LawsonRK4(gyro, dt).run(inputs, DURATION)
     assert max(np.abs(traj.t - e).min() for e in edges) < 1e-9 * dt
-    e = errors(traj, reference_solution(gyro, inputs, traj.t))['z']
+    # Without a frame rate y stays zero: only z has an error to measure.
+    e = errors(traj, reference_solution(gyro, inputs, traj.t), ['z'])['z']
     print(f'square wave, z error {e:.2e}')
     assert e < TOL_24['z']
 
