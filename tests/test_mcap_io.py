@@ -557,7 +557,9 @@ def test_truncated_copies_read_up_to_last_complete_chunk(tmp_path):
         for i, g in enumerate(got):
             check_message('/imu/data_raw', i, g[3])
         if expected:
-            assert list_topics(cut) == {'/imu/data_raw': 'sensor_msgs/msg/Imu'}
+            with pytest.warns(TruncatedMcapWarning, match='truncated'):
+                topics = list_topics(cut)
+            assert topics == {'/imu/data_raw': 'sensor_msgs/msg/Imu'}
 
 
 def test_background_flush_without_further_writes(tmp_path):

@@ -370,4 +370,6 @@ def test_sigint_and_sigterm_finish_the_file_sigkill_leaves_a_readable_one(tmp_pa
     with pytest.warns(TruncatedMcapWarning):
         stamps = [log for _, _, log, _ in read_messages(runs[signal.SIGKILL], '/imu/data_raw')]
     assert stamps and stamps == [k * MS for k in range(1, len(stamps) + 1)]
-    assert read_metadata(runs[signal.SIGKILL])['memsgyro_sim']['seed'] == '0'
+    with pytest.warns(TruncatedMcapWarning):
+        meta = read_metadata(runs[signal.SIGKILL])
+    assert meta['memsgyro_sim']['seed'] == '0'
