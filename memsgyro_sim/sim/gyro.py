@@ -137,8 +137,7 @@ class GyroSimulator:
         # Brownian loads: independent directions per damper, and the state's response to them.
         kT = Boltzmann * self.device.environment.temperature
         thermo = noise and cfg.noise.thermomechanical
-        loads = load_directions(self.model.el_C, kT) if thermo else (np.zeros(0, np.int64),
-                                                                     np.zeros((0, 6)))
+        loads = load_directions(self.model.el_C if thermo else self.model.el_C[:0], kT)
         self._noise_input = input_matrix(self.dyn, self._y_ref, resp.volts, np.zeros(3), *loads)
         self._linearise(np.zeros(3))
         wf = 1.0 / cfg.frame_time_constant

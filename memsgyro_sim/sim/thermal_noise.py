@@ -4,8 +4,8 @@ Fluctuation-dissipation (Nyquist 1928; Callen & Welton 1951, Phys. Rev. 83:34): 
 C_i carries a white random load of two-sided power spectral density 2 k_B T C_i (one-sided
 4 k_B T C_i). Held constant over each integrator step h, such a load would be a zero-order
 hold, whose power falls as (sin(pi f h) / (pi f h))^2: 12 % low at the drive frequency at
-5 steps per drive period. Instead the state increment the load causes over a step is drawn exactly
-for the linearised dynamics dx = L x dt + B dW: Gaussian, zero mean, covariance
+5 steps per drive period. Instead the state increment the load causes over a step is drawn
+exactly for the linearised dynamics dx = L x dt + B dW: Gaussian, zero mean, covariance
 Q_d = int_0^h e^{sL} B B^T e^{sL^T} ds (Van Loan 1978, "Computing integrals involving the
 matrix exponential", IEEE Trans. Autom. Control 23:395), added to the state after the step.
 """
@@ -53,8 +53,10 @@ def increment_covariance(L: np.ndarray, B: np.ndarray, h: float) -> np.ndarray:
     rate sigma, so t is halved until t sigma <= 1; the doublings add positive terms only.
     """
     n = L.shape[0]
+    if B.shape[1] == 0:                              # no damper carries noise
+        return np.zeros((n, n))
     sigma = max(0.0, -np.linalg.eigvals(L).real.min())
-    k = max(0, int(np.ceil(np.log2(h * sigma)))) if h * sigma > 1.0 else 0
+    k = int(np.ceil(np.log2(h * sigma))) if h * sigma > 1.0 else 0
     t = h / 2 ** k
     M = np.zeros((2 * n, 2 * n))
     M[:n, :n], M[:n, n:], M[n:, n:] = -L, B @ B.T, L.T
