@@ -180,13 +180,14 @@ class GyroSimulator:
         p[gl.P_DEQ], p[gl.P_SEQ] = resp.y_eq[resp.drive_index], resp.y_eq[resp.sense_index]
         self._p = p
 
-        # Noise: the Brownian increment's factor comes with the propagators (_linearise).
+        # Noise: the Brownian increment's factor comes with the propagators (_linearise);
+        # without thermomechanical noise it has no columns.
         self._noise_on = {'thermomechanical': thermo,
                           'readout': noise and cfg.noise.readout,
                           'drive_voltage': noise and cfg.noise.drive_voltage}
         nyq = np.sqrt(0.5 / h)
-        self._noise_flags = np.array([self._noise_on[k] for k in ('thermomechanical', 'readout',
-                                                                 'drive_voltage')], np.int64)
+        self._noise_flags = np.array([self._noise_on[k] for k in ('readout', 'drive_voltage')],
+                                     np.int64)
         self._noise_std = (np.array([cfg.drive.pickoff.displacement_noise,
                                      cfg.sense.pickoff.displacement_noise]) * nyq,
                            np.array([cfg.noise.drive_voltage_density * nyq]))

@@ -77,10 +77,10 @@ def gyro_loop(y, s, fr, zd, zs, p, c, vbase, vtab, dev, prop, y_ref, phi_stage, 
     prop, y_ref: the Lawson step's propagators and linearisation point; vtab (steps,
     stages) the direct-drive waveform at the stage times, or empty; scratch from `scratch`.
     Noise, drawn from the numpy Generator rng at the start of every step in this order:
-    noise = (switches (3,) for thermomechanical, readout, drive voltage; the factor G
-    (12, r) of the Brownian state increment over a step, added after the step as G z for
-    r standard normals z (`thermal_noise`); the two pick-offs' standard deviations (2,);
-    the drive voltage's (1,)).
+    noise = (switches (2,) for readout and drive voltage; the factor G (12, r) of the
+    Brownian state increment over a step, added after the step as G z for r standard
+    normals z (`thermal_noise`; r = 0 without thermomechanical noise); the two pick-offs'
+    standard deviations (2,); the drive voltage's (1,)).
     """
     h = p[P_H]
     n_sub = int(p[P_NSUB])
@@ -102,14 +102,14 @@ def gyro_loop(y, s, fr, zd, zs, p, c, vbase, vtab, dev, prop, y_ref, phi_stage, 
     for j in range(o_t.shape[0]):
         for _ in range(n_sub):
             # This step's noise: the Brownian increment's normals, pick-off and voltage samples.
-            n_th = thermal.shape[1] if on[0] else 0
+            n_th = thermal.shape[1]
             for m in range(n_th):
                 z[m] = rng.standard_normal()
             n_d = n_s = n_v = 0.0
-            if on[1]:
+            if on[0]:
                 n_d = rng.standard_normal() * ro_std[0]
                 n_s = rng.standard_normal() * ro_std[1]
-            if on[2]:
+            if on[1]:
                 n_v = rng.standard_normal() * v_std[0]
             # Frame rate and drive voltage at the stage times (exact filter update); the
             # NCO phase at the step's end, wrapped to [0, 2 pi), also serves the detectors.
