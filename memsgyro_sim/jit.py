@@ -48,10 +48,12 @@ def kernel_by_type(stub):
 def drop_stale_caches(root: Path = Path(__file__).parent) -> list[str]:
     """Delete the numba caches of every kernel module whose source, or the source of a
     kernel module it imports (directly or not, this file included), changed since its
-    caches were made; returns those modules' names."""
+    caches were made; returns those modules' names. Modules of numba intrinsics count as
+    kernel modules: their code is compiled into the kernels that call them."""
     package = root.name
     kernels = {p: p.read_text(encoding='utf-8') for p in sorted(root.rglob('*.py'))}
-    kernels = {p: t for p, t in kernels.items() if p.name == 'jit.py' or '@kernel' in t}
+    kernels = {p: t for p, t in kernels.items()
+               if p.name == 'jit.py' or '@kernel' in t or '@intrinsic' in t}
     by_name = {'.'.join((package,) + p.relative_to(root).with_suffix('').parts): p
                for p in kernels}
 

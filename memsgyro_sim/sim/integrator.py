@@ -37,6 +37,7 @@ from memsgyro_sim.jit import kernel, kernel_by_type
 from memsgyro_sim.model.dynamics import Dynamics
 from memsgyro_sim.model.equations_of_motion import gap_fraction, rhs
 from memsgyro_sim.sim.inputs import Inputs
+from memsgyro_sim.sim.simd_products import column_products
 
 
 class PullIn(RuntimeError):
@@ -222,28 +223,20 @@ def _remainder(Lt, F, perm, U, out):
     are exact); F is f in the natural order, L's acceleration rows as `_layout`."""
 
 
+# The products run on vector registers (`simd_products.column_products`): `_layout` stores
+# every matrix by columns, Mt[k] (whole) or Mt[b, k] (halves) the column that multiplies
+# the vector's k-th entry (of block b), so both layouts are column products of fixed size.
+
 @kernel_by_type(_mul)
 def _mul_impl(Mt, v, out):
     if Mt.ndim == 2:
         def whole(Mt, v, out):
-            for r in range(12):
-                out[r] = 0.0
-            for k in range(12):
-                vk = v[k]
-                for r in range(12):
-                    out[r] += Mt[k, r] * vk
+            column_products(Mt, 0, 12, 12, v, 0, 1.0, out, 0, False)
         return whole
 
-    # The halves' products read the vector first and write each entry of out once: LLVM
-    # cannot know that out and the matrix do not alias, so in-place updates would reload
-    # and store out at every term (measured: ~8 % of a gyro-loop step).
     def halves(Mt, v, out):
         for b in range(2):
-            o = 6 * b
-            v0, v1, v2, v3, v4, v5 = v[o], v[o + 1], v[o + 2], v[o + 3], v[o + 4], v[o + 5]
-            for r in range(6):
-                out[o + r] = (Mt[b, 0, r] * v0 + Mt[b, 1, r] * v1 + Mt[b, 2, r] * v2
-                              + Mt[b, 3, r] * v3 + Mt[b, 4, r] * v4 + Mt[b, 5, r] * v5)
+            column_products(Mt, 36 * b, 6, 6, v, 6 * b, 1.0, out, 6 * b, False)
     return halves
 
 
@@ -251,18 +244,12 @@ def _mul_impl(Mt, v, out):
 def _mul_add_rates_impl(Mt, alpha, v, out):
     if Mt.ndim == 2:
         def whole(Mt, alpha, v, out):
-            for k in range(6):
-                vk = alpha * v[6 + k]
-                for r in range(12):
-                    out[r] += Mt[k, r] * vk
+            column_products(Mt, 0, 6, 12, v, 6, alpha, out, 0, True)
         return whole
 
     def halves(Mt, alpha, v, out):
         for b in range(2):
-            o = 6 * b
-            v0, v1, v2 = alpha * v[o + 3], alpha * v[o + 4], alpha * v[o + 5]
-            for r in range(6):
-                out[o + r] += Mt[b, 0, r] * v0 + Mt[b, 1, r] * v1 + Mt[b, 2, r] * v2
+            column_products(Mt, 18 * b, 3, 6, v, 6 * b + 3, alpha, out, 6 * b, True)
     return halves
 
 
@@ -270,24 +257,19 @@ def _mul_add_rates_impl(Mt, alpha, v, out):
 def _remainder_impl(Lt, F, perm, U, out):
     if Lt.ndim == 2:
         def whole(Lt, F, perm, U, out):
+            column_products(Lt, 0, 12, 6, U, 0, 1.0, out, 6, False)     # L u
             for r in range(6):
                 out[r] = 0.0
-                out[6 + r] = F[6 + r]
-            for k in range(12):
-                uk = U[k]
-                for r in range(6):
-                    out[6 + r] -= Lt[k, r] * uk
+                out[6 + r] = F[6 + r] - out[6 + r]
         return whole
 
     def halves(Lt, F, perm, U, out):
         for b in range(2):
             o = 6 * b
-            u0, u1, u2, u3, u4, u5 = U[o], U[o + 1], U[o + 2], U[o + 3], U[o + 4], U[o + 5]
+            column_products(Lt, 18 * b, 6, 3, U, o, 1.0, out, o + 3, False)   # L u
             for r in range(3):
                 out[o + r] = 0.0
-                out[o + 3 + r] = F[perm[o + 3 + r]] - (
-                    Lt[b, 0, r] * u0 + Lt[b, 1, r] * u1 + Lt[b, 2, r] * u2
-                    + Lt[b, 3, r] * u3 + Lt[b, 4, r] * u4 + Lt[b, 5, r] * u5)
+                out[o + 3 + r] = F[perm[o + 3 + r]] - out[o + 3 + r]
     return halves
 
 
@@ -312,9 +294,7 @@ def lawson_step(y, y_ref, h, prop, dev, noise, volts, acc, rate, racc, work):
             for r in range(12):
                 V[r] = u0[r]
             for j in range(i - 1 if i == s and last_at_end else i):
-                hw = h * a[i, j]
-                for r in range(12):
-                    V[r] += hw * work[j, r]
+                column_products(work, 12 * j, 1, 12, a[i], j, h, V, 0, True)
             if i < s and c[i] == 0.0:
                 for r in range(12):
                     U[r] = V[r]
@@ -339,9 +319,7 @@ def lawson_step(y, y_ref, h, prop, dev, noise, volts, acc, rate, racc, work):
             for r in range(12):
                 work[i, r] = V[r]
     if last_at_end:
-        hw = h * a[s, s - 1]
-        for r in range(12):
-            U[r] += hw * work[s - 1, r]
+        column_products(work, 12 * (s - 1), 1, 12, a[s], s - 1, h, U, 0, True)
     for r in range(12):
         y[perm[r]] = U[r] + y_ref[perm[r]]
 
