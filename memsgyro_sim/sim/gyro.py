@@ -284,8 +284,9 @@ class GyroSimulator:
         L = J.copy()
         L[:6] = np.c_[np.zeros((6, 6)), np.eye(6)]
         self._prop = LawsonPropagators(L, self.h, DP5, self._scales)
-        self._thermal = increment_factor(increment_covariance(L, self._noise_input, self.h),
-                                         self._scales)
+        # The Brownian increment's factor G by columns, G^T, as `gyro_loop` takes it.
+        self._thermal = np.ascontiguousarray(increment_factor(
+            increment_covariance(L, self._noise_input, self.h), self._scales).T)
         self._w_lin = w.copy()
 
     def advance(self, n: int = 1) -> GyroSamples:

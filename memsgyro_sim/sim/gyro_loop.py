@@ -33,6 +33,7 @@ from memsgyro_sim.jit import kernel
 from memsgyro_sim.model.equations_of_motion import gap_fraction, generalized_loads
 from memsgyro_sim.sim.filters import sos_step
 from memsgyro_sim.sim.integrator import in_contact, lawson_step
+from memsgyro_sim.sim.simd_products import column_products
 
 # Indices into the parameter vector p (constants of a run).
 P_H, P_NSUB, P_MODE, P_SRC, P_XSET, P_KP_PLL, P_KI_PLL, P_KP_AGC, P_KI_AGC = range(9)
@@ -77,10 +78,10 @@ def gyro_loop(y, s, fr, zd, zs, p, c, vbase, vtab, dev, prop, y_ref, phi_stage, 
     prop, y_ref: the Lawson step's propagators and linearisation point; vtab (steps,
     stages) the direct-drive waveform at the stage times, or empty; scratch from `scratch`.
     Noise, drawn from the numpy Generator rng at the start of every step in this order:
-    noise = (switches (2,) for readout and drive voltage; the factor G (12, r) of the
-    Brownian state increment over a step, added after the step as G z for r standard
-    normals z (`thermal_noise`; r = 0 without thermomechanical noise); the two pick-offs'
-    standard deviations (2,); the drive voltage's (1,)).
+    noise = (switches (2,) for readout and drive voltage; the factor G of the Brownian
+    state increment over a step by columns, G^T (r, 12), added after the step as G z for
+    r standard normals z (`thermal_noise`; r = 0 without thermomechanical noise); the two
+    pick-offs' standard deviations (2,); the drive voltage's (1,)).
     """
     h = p[P_H]
     n_sub = int(p[P_NSUB])
@@ -102,7 +103,7 @@ def gyro_loop(y, s, fr, zd, zs, p, c, vbase, vtab, dev, prop, y_ref, phi_stage, 
     for j in range(o_t.shape[0]):
         for _ in range(n_sub):
             # This step's noise: the Brownian increment's normals, pick-off and voltage samples.
-            n_th = thermal.shape[1]
+            n_th = thermal.shape[0]
             for m in range(n_th):
                 z[m] = rng.standard_normal()
             n_d = n_s = n_v = 0.0
@@ -141,9 +142,7 @@ def gyro_loop(y, s, fr, zd, zs, p, c, vbase, vtab, dev, prop, y_ref, phi_stage, 
                     y_new[k] = y[k]
                 lawson_step(y_new, y_ref, h, prop, dev, zero_noise, volts, acc, rate, racc,
                             work)
-                for m in range(n_th):
-                    for k in range(12):
-                        y_new[k] += thermal[k, m] * z[m]
+                column_products(thermal, 0, n_th, 12, z, 0, 1.0, y_new, 0, True)   # += G z
                 if in_contact(y_new, dev, p[P_CONTACT]) or not _finite(y_new):
                     # Pull-in: a step under the snapping force may carry the body far past
                     # the electrode; hold it where it last was free, at rest.
