@@ -293,8 +293,9 @@ def lawson_step(y, y_ref, h, prop, dev, noise, volts, acc, rate, racc, work):
         if factored:
             for r in range(12):
                 V[r] = u0[r]
-            for j in range(i - 1 if i == s and last_at_end else i):
-                column_products(work, 12 * j, 1, 12, a[i], j, h, V, 0, True)
+            # V += h sum_j a_ij work[j], the rows of work as the columns of one product
+            column_products(work, 0, i - 1 if i == s and last_at_end else i, 12, a[i], 0, h,
+                            V, 0, True)
             if i < s and c[i] == 0.0:
                 for r in range(12):
                     U[r] = V[r]
