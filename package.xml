@@ -27,7 +27,7 @@
   <!--
     Runtime dependencies with no rosdep key checked; install them with pip
     (they are in setup.py install_requires):
-    mcap, mcap-ros2-support, rosbags, allantools, dask, zstandard, numba.
+    mcap, mcap-ros2-support, rosbags, allantools, dask, zstandard, numba, llvmlite.
   -->
 
   <test_depend>python3-pytest</test_depend>

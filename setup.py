@@ -44,6 +44,7 @@ setup(
         'pandas',
         'pyarrow',
         'numba',
+        'llvmlite',
         'pydantic>=2',
         'tqdm',
     ],

@@ -1,17 +1,17 @@
-"""The Lawson step's small matrix-vector products on SIMD registers (a numba intrinsic).
+"""Small matrix-vector products on SIMD registers, for the Lawson step and the gyro loop.
 
 numba switches LLVM's SLP vectorizer off (numba PR #8852), and its loop vectorizer never
-sees loops of 3 to 12 iterations: LLVM unrolls them first. So the step's 6 x 6 and 6 x 3
-products and its 12-long stage sums compiled to scalar code only. `column_products` emits
-them directly as LLVM vector operations: a 4-lane fused multiply-add per 4 output
-entries (then 2 lanes, then 1), the 4-lane form that AVX2 executes in one instruction;
-LLVM splits or scalarises the same IR where a CPU lacks it, so the result is the same
-anywhere up to the order of the additions. Measured on the EPYC host: one
-`integrator.lawson_step` 1027 -> 955 ns (docs/performance.md, "SIMD products").
+sees loops of 3 to 12 iterations: LLVM unrolls them first. So the Lawson step's 6 x 6 and
+6 x 3 products, its 12-long stage sums and the Brownian increment G z compiled to scalar
+code only. `column_products`, a numba intrinsic, emits them directly as LLVM vector
+operations: a 4-lane fused multiply-add per 4 output entries (then 2 lanes, then 1), the
+4-lane form that AVX2 executes in one instruction; LLVM splits or scalarises the same IR
+where a CPU lacks it, so the result is the same anywhere up to the order of the
+additions. Measured on the EPYC host: one `integrator.lawson_step` 1027 -> 940 ns
+(docs/performance.md, "SIMD products").
 
 No library does this for numba's compiled code; it is written here as IR (llvmlite, which
-numba compiles with) in the smallest general form the step needs.
-"""
+numba compiles with) in the smallest general form the two callers need."""
 
 from llvmlite import ir
 from numba import types
