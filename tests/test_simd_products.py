@@ -63,3 +63,18 @@ def test_column_length_must_be_a_constant():
 
     with pytest.raises(TypingError):
         f(np.ones(16), np.ones(4), np.zeros(4), 4)
+
+
+def test_read_only_output_is_rejected_and_integer_scale_accepted():
+    @njit
+    def f(M, x, out, alpha):
+        column_products(M, 0, 2, 3, x, 0, alpha, out, 0, True)
+
+    out = np.zeros(3)
+    f(np.arange(6.0), np.ones(2), out, 2)            # an integer alpha, as h may be
+    assert np.array_equal(out, 2 * (np.arange(3.0) + np.arange(3.0, 6.0)))
+    read_only = np.zeros(3)
+    read_only.flags.writeable = False
+    with pytest.raises(TypingError):
+        f(np.arange(6.0), np.ones(2), read_only, 1.0)
+    assert not read_only.any()

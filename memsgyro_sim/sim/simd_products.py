@@ -4,11 +4,13 @@ numba switches LLVM's SLP vectorizer off (numba PR #8852), and its loop vectoriz
 sees loops of 3 to 12 iterations: LLVM unrolls them first. So the Lawson step's 6 x 6 and
 6 x 3 products, its 12-long stage sums and the Brownian increment G z compiled to scalar
 code only. `column_products`, a numba intrinsic, emits them directly as LLVM vector
-operations: a 4-lane fused multiply-add per 4 output entries (then 2 lanes, then 1), the
-4-lane form that AVX2 executes in one instruction; LLVM splits or scalarises the same IR
-where a CPU lacks it, so the result is the same anywhere up to the order of the
-additions. Measured on the EPYC host: one `integrator.lawson_step` 1027 -> 940 ns
-(docs/performance.md, "SIMD products").
+operations: a 4-lane multiply-add per 4 output entries (then 2 lanes, then 1), which AVX2
+executes as one fused instruction. It is LLVM's `fmuladd`, fused where the CPU has FMA and
+a multiply and an add where it has not (a strict `fma` would become a libm call per lane
+there), as the kernels' `contract` flag allows; LLVM splits the lanes to what the CPU has
+(aarch64: two 2-lane NEON instructions), so the result is the same anywhere up to the
+order and fusion of the additions. Measured on the EPYC host: one
+`integrator.lawson_step` 1027 -> 940 ns (docs/performance.md, "SIMD products").
 
 No library does this for numba's compiled code; it is written here as IR (llvmlite, which
 numba compiles with) in the smallest general form the two callers need."""
@@ -39,8 +41,9 @@ def lane_chunks(n: int) -> list[tuple[int, int]]:
 
 
 def _fma(builder, a, b, c, width):
+    """a b + c, fused where the CPU can (llvm.fmuladd)."""
     t = _vector(width)
-    name = f'llvm.fma.v{width}f64' if width > 1 else 'llvm.fma.f64'
+    name = f'llvm.fmuladd.v{width}f64' if width > 1 else 'llvm.fmuladd.f64'
     fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(t, [t, t, t]), name)
     return builder.call(fn, [a, b, c])
 
@@ -61,7 +64,9 @@ def _at(builder, data, index, offset, width):
 
 
 def _is_c_float_array(t) -> bool:
-    return isinstance(t, types.Array) and t.dtype == types.float64 and t.layout == 'C'
+    """An aligned C-contiguous float64 array (loads and stores assume 8-byte alignment)."""
+    return (isinstance(t, types.Array) and t.dtype == types.float64 and t.layout == 'C'
+            and t.aligned)
 
 
 @intrinsic
@@ -69,16 +74,17 @@ def column_products(typingctx, M, m0, K, R, x, x0, alpha, out, o0, add):
     """out[o0 + r] = (out[o0 + r] if add else 0) + alpha sum_k M.flat[m0 + R k + r] x[x0 + k]
     for r < R, k < K: a product with the matrix stored by columns of length R.
 
-    M, x, out: C-contiguous float64 arrays (out may be M's own array outside the columns
-    read); R and add compile-time constants; K a constant (the product unrolled) or a
-    run-time count (a loop). The sums stay in registers and out is written once, after
-    every read. No bounds checks, like the kernels that call it.
+    M, x, out: aligned C-contiguous float64 arrays, out writable (it may be M's own array
+    outside the columns read); alpha any real number; R and add compile-time constants; K
+    a constant (the product unrolled) or a run-time count (a loop). The sums stay in
+    registers and out is written once, after every read. No bounds checks, like the
+    kernels that call it.
     """
     constant = isinstance(R, types.IntegerLiteral) and isinstance(add, types.BooleanLiteral)
     if not (constant and isinstance(K, types.Integer)
-            and all(_is_c_float_array(t) for t in (M, x, out))
+            and all(_is_c_float_array(t) for t in (M, x, out)) and out.mutable
             and all(isinstance(t, types.Integer) for t in (m0, x0, o0))
-            and isinstance(alpha, types.Float)):
+            and isinstance(alpha, (types.Integer, types.Float))):
         return None
     n_r, accumulate = R.literal_value, add.literal_value
     n_k = K.literal_value if isinstance(K, types.IntegerLiteral) else None
