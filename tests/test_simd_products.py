@@ -1,11 +1,11 @@
 """`simd_products.column_products` against numpy's matrix products.
 
-Every (K, R) the Lawson step uses (12 x 12, 6 x 12, 12 x 6 whole; 6 x 6, 3 x 6, 6 x 3
-halves; 1 x 12 stage sums) and odd sizes that need every vector width (R = 7: 4 + 2 + 1),
-with offsets into larger arrays, a scale factor, both the set and the accumulate form,
-and K both as a constant (unrolled) and at run time (a loop; K = 0 included). The only difference allowed is the order of the additions: 1e-14 relative to the
-sum of the terms' magnitudes (K <= 12 terms, each rounded at 1.1e-16).
-"""
+Every (K, R) the callers use (12 x 12, 6 x 12, 12 x 6 whole; 6 x 6, 3 x 6, 6 x 3 halves;
+K x 12 for the stage sums and the Brownian increment G z) and odd sizes that need every
+vector width (R = 7: 4 + 2 + 1), with offsets into larger arrays, a scale factor, both
+the set and the accumulate form, and K both as a constant (unrolled) and at run time (a
+loop; K = 0 included). The only difference allowed is the order of the additions: 1e-14
+relative to the sum of the terms' magnitudes (K <= 12 terms, each rounded at 1.1e-16)."""
 
 import numpy as np
 import pytest
