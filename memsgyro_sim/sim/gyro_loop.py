@@ -91,6 +91,7 @@ def gyro_loop(y, s, fr, zd, zs, p, c, vbase, vtab, dev, prop, y_ref, phi_stage, 
     n_st = nodes.shape[0]
     zero_noise, z, volts, acc, rate, racc, work, y_new = scratch
     on, thermal, ro_std, v_std = noise
+    n_th = thermal.shape[0]             # normals per step for the Brownian increment
     for i in range(n_st):
         for k in range(vbase.shape[0]):
             volts[i, k] = vbase[k]
@@ -103,7 +104,6 @@ def gyro_loop(y, s, fr, zd, zs, p, c, vbase, vtab, dev, prop, y_ref, phi_stage, 
     for j in range(o_t.shape[0]):
         for _ in range(n_sub):
             # This step's noise: the Brownian increment's normals, pick-off and voltage samples.
-            n_th = thermal.shape[0]
             for m in range(n_th):
                 z[m] = rng.standard_normal()
             n_d = n_s = n_v = 0.0

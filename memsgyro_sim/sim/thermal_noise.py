@@ -75,4 +75,4 @@ def increment_factor(Q: np.ndarray, scales: np.ndarray) -> np.ndarray:
     d = np.asarray(scales, float)
     lam, V = np.linalg.eigh(Q / np.outer(d, d))
     keep = lam > RANK_TOL * max(lam.max(), 0.0)
-    return np.ascontiguousarray(d[:, None] * V[:, keep] * np.sqrt(lam[keep]))
+    return d[:, None] * V[:, keep] * np.sqrt(lam[keep])
