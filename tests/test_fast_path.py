@@ -22,6 +22,14 @@
    couplings below 1e-12 to N, and they stir the stiff axial mode at that level.
 5. Noise is drawn step by step inside the loop: a seed gives the same run however it is
    split into advance() calls.
+6. A moving rate: the command steps by 3 % every 2 ms (each step relinearises: new L from
+   `RateJacobian`, new exponentials and Brownian factor from `Spectrum`), against DOP853
+   fed the command filter's closed-form response. Same error measure and tolerance as 1
+   (measured at 8 steps per drive period: z 3.0e-7, y 1.4e-6; without relinearising, y
+   3.1e-5).
+7. `RateJacobian` (ten Jacobians, quadratic in W) against the finite-difference Jacobian
+   at other rates, to 1e-12 of its largest entry in the states' units (the fit's only error
+   is the difference Jacobian's round-off).
 """
 
 import math
@@ -31,7 +39,7 @@ import pytest
 import yaml
 from scipy.spatial.transform import Rotation
 
-from memsgyro_sim.analysis.equilibrium import state_scales
+from memsgyro_sim.analysis.equilibrium import RateJacobian, jacobian, state_scales
 from memsgyro_sim.model.assembly import DeviceModel
 from memsgyro_sim.model.device import device_from_dict, device_yaml_text, load_device
 from memsgyro_sim.model.dynamics import Dynamics
@@ -190,3 +198,78 @@ def test_a_seed_gives_the_same_run_however_it_is_split():
     assert np.array_equal(a.rate, np.r_[b1.rate, b2.rate])
     assert np.array_equal(a.position, np.r_[b1.position, b2.position])
     assert math.isfinite(a.rate[-1]) and np.std(a.position[:, 4]) > 0
+
+
+# --- 6. a moving rate ----------------------------------------------------------------------
+
+class FilteredSteps:
+    """The applied rate for a command stepping by dw[k] at t[k]: the critically damped
+    command filter's step response, (1 - (1 + w_f tau) e^{-w_f tau}) per step."""
+
+    def __init__(self, w0, t, dw, w_f):
+        self.w0, self.t, self.dw, self.w_f = w0, np.asarray(t), np.asarray(dw), w_f
+
+    def _tau(self, t):
+        tau = t - self.t
+        return np.where(tau >= 0, tau, 0.0), tau >= 0
+
+    def __call__(self, t):
+        tau, on = self._tau(t)
+        rise = 1.0 - (1.0 + self.w_f * tau) * np.exp(-self.w_f * tau)
+        return float(self.w0 + np.sum(np.where(on, self.dw * rise, 0.0)))
+
+    def derivative(self, t):
+        tau, on = self._tau(t)
+        return float(np.sum(np.where(on, self.dw * self.w_f ** 2 * tau
+                                     * np.exp(-self.w_f * tau), 0.0)))
+
+    def breakpoints(self, t0, t1):
+        return [float(x) for x in self.t if t0 < x < t1]
+
+
+def test_a_moving_rate_relinearises_and_matches_the_reference(monkeypatch):
+    sim = GyroSimulator(midos(), noise=False, drive_mode='direct')
+    sim.set_frame_rate([RATE_X, 0.0, 0.0])
+    sim.reset()
+    drive = Sine(sim.commands['drive_bias'], 0.05, sim.response.drive_frequency)
+    sim.set_drive_waveform(drive)
+    relinearised = []
+    linearise = sim._linearise
+    monkeypatch.setattr(sim, '_linearise', lambda w: (relinearised.append(w[0]), linearise(w)))
+    n_steps, every = 10, 2                            # command steps, ms between them
+    commands = RATE_X * 1.03 ** np.arange(n_steps)
+    parts = []
+    for w in commands:
+        sim.set_frame_rate([w, 0.0, 0.0])
+        parts.append(sim.advance(every))
+    t = np.concatenate([p.t for p in parts])
+    fast = np.concatenate([np.c_[p.position, p.velocity] for p in parts])
+    rate = FilteredSteps(RATE_X, every * 1e-3 * np.arange(1, n_steps), np.diff(commands),
+                         1.0 / sim.config.frame_time_constant)
+    truth = np.concatenate([p.truth[:, 0] for p in parts])
+    np.testing.assert_allclose(truth, [rate(x) for x in t], rtol=1e-12)
+    volts = {n: Constant(float(v)) for n, v in zip(sim.model.source_names, sim.response.volts)}
+    volts['drive'] = drive
+    inputs = Inputs(sim.model.source_names, volts,
+                    frame_rate=(rate, Constant(0.0), Constant(0.0)))
+    ref = reference_solution(sim.dyn, inputs, np.r_[0.0, t], y0=sim.response.y_eq)
+    e = {name: motion_error(sim, fast, ref.y[1:], i) for name, i in
+         (('z', sim.response.drive_index), ('y', sim.response.sense_index))}
+    print(f'{sim.n_sub} steps per ms, {len(relinearised)} relinearisations: {e}')
+    assert np.array_equal(relinearised, commands)     # from the rest L to 1 rad/s, then each
+    assert max(e.values()) < TOL_LOOP
+
+
+# --- 7. the Jacobian's rate dependence -------------------------------------------------------
+
+def test_rate_jacobian_is_the_jacobian_at_any_rate(midos_dyn):
+    sim_free = GyroSimulator(midos(), noise=False)
+    y0, volts = sim_free.response.y_eq, sim_free.response.volts
+    fit = RateJacobian(midos_dyn, y0, volts)
+    s = state_scales(midos_dyn)
+    rng = np.random.default_rng(7)
+    for w in [np.zeros(3), np.array([0.0, 0.0, 30.0])] + list(rng.normal(0.0, 3.0, (4, 3))):
+        direct = jacobian(midos_dyn, y0, volts, w_frame=w) / s[:, None] * s[None, :]
+        got = fit(w) / s[:, None] * s[None, :]
+        print(w, np.abs(got - direct).max() / np.abs(direct).max())
+        assert np.abs(got - direct).max() <= 1e-12 * np.abs(direct).max()

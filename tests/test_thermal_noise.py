@@ -2,8 +2,9 @@
 
 References, independent of the simulator: equipartition, <x^2> = k_B T / k and
 <v^2> = k_B T / m for a damped oscillator in equilibrium with its thermal load at any
-damping, which the exact increment must keep stationary at every step size,
-P = e^{hL} P e^{hL^T} + Q_d; fluctuation-dissipation, a damper C carries a load of two-sided
+damping (critical damping too, where L is defective and `Spectrum` falls back to Van
+Loan's block exponential), which the exact increment must keep stationary at every step
+size, P = e^{hL} P e^{hL^T} + Q_d; fluctuation-dissipation, a damper C carries a load of two-sided
 PSD 2 k_B T C; Newton-Euler for a load on a rigid body at rest.
 """
 
@@ -14,13 +15,15 @@ from scipy.linalg import expm
 from memsgyro_sim.model.assembly import DeviceModel
 from memsgyro_sim.model.device import load_device
 from memsgyro_sim.model.dynamics import Dynamics
+from memsgyro_sim.sim.spectral import Spectrum
 from memsgyro_sim.sim.thermal_noise import (increment_covariance, increment_factor,
                                             input_matrix, load_directions)
 
 KT = 1.380649e-23 * 300.0
 
 
-@pytest.mark.parametrize('zeta, wh', [(1e-6, 0.1), (1e-6, 1.2), (0.05, 2.0), (10.0, 5.0)])
+@pytest.mark.parametrize('zeta, wh', [(1e-6, 0.1), (1e-6, 1.2), (0.05, 2.0), (1.0, 2.0),
+                                      (10.0, 5.0)])
 def test_increment_keeps_equipartition_at_any_step(zeta, wh):
     m, k = 1e-9, 100.0
     w = np.sqrt(k / m)
@@ -32,7 +35,7 @@ def test_increment_keeps_equipartition_at_any_step(zeta, wh):
     Phi = expm(L * h)
     s = np.sqrt(np.diag(P))
     expected = (P - Phi @ P @ Phi.T) / np.outer(s, s)
-    got = increment_covariance(L, B, h) / np.outer(s, s)
+    got = increment_covariance(Spectrum(L), B, h) / np.outer(s, s)
     # The increment is ~4 zeta w h of P at high Q (4e-7 here), so P - Phi P Phi^T carries
     # the rounding of P (1e-16) magnified by ~1e7 relative to it: 1e-6 of the largest entry.
     np.testing.assert_allclose(got, expected, rtol=1e-6, atol=1e-6 * np.abs(expected).max())

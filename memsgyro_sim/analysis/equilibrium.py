@@ -49,3 +49,33 @@ def jacobian(dyn: Dynamics, y0: np.ndarray, volts=None, a_frame=ZERO3, w_frame=Z
         J[:, j] = (dyn(y0 + e, volts, a_frame, w_frame) - dyn(y0 - e, volts, a_frame,
                                                               w_frame)) / (2 * s[j])
     return J
+
+
+class RateJacobian:
+    """d(dy/dt)/dy at y0 for any constant frame rate W, from ten Jacobians.
+
+    The frame rate enters the equations of motion at most quadratically (paper eqs. 3a-3b:
+    the Coriolis term 2 W~ r' is linear in W; the centrifugal W~ W~ r and the gyroscopic
+    (A_mF W + w)~ I (A_mF W + w) are quadratic), so their Jacobian is
+    J(W) = J0 + sum_a W_a J_a + sum_{a <= b} W_a W_b J_ab, and the Jacobians at W = 0,
+    +-e_a and e_a + e_b (1 rad/s) give its ten coefficients exactly.
+    """
+
+    PAIRS = ((0, 1), (0, 2), (1, 2))             # the mixed terms' order in __call__
+
+    def __init__(self, dyn: Dynamics, y0: np.ndarray, volts=None, a_frame=ZERO3):
+        def J(w):
+            return jacobian(dyn, y0, volts, a_frame, np.asarray(w, float))
+
+        e = np.eye(3)
+        J0 = J(ZERO3)
+        plus, minus = [J(e[a]) for a in range(3)], [J(-e[a]) for a in range(3)]
+        linear = [(plus[a] - minus[a]) / 2 for a in range(3)]
+        square = [(plus[a] + minus[a]) / 2 - J0 for a in range(3)]
+        mixed = [J(e[a] + e[b]) - plus[a] - plus[b] + J0 for a, b in self.PAIRS]
+        self.terms = np.array([J0] + linear + square + mixed).reshape(10, -1)
+
+    def __call__(self, w) -> np.ndarray:
+        x, y, z = (float(v) for v in w)
+        monomials = np.array([1.0, x, y, z, x * x, y * y, z * z, x * y, x * z, y * z])
+        return (monomials @ self.terms).reshape(12, 12)

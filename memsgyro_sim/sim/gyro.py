@@ -26,7 +26,7 @@ import numpy as np
 from scipy.constants import Boltzmann
 from scipy.linalg import expm
 
-from memsgyro_sim.analysis.equilibrium import jacobian, state_scales
+from memsgyro_sim.analysis.equilibrium import RateJacobian, state_scales
 from memsgyro_sim.analysis.gyro_response import gyro_config, gyro_response
 from memsgyro_sim.analysis.noise_budget import budget_from_response
 from memsgyro_sim.model.assembly import DeviceModel
@@ -35,7 +35,7 @@ from memsgyro_sim.model.dynamics import Dynamics
 from memsgyro_sim.model.gyro_config import DOF_NAMES
 from memsgyro_sim.sim import gyro_loop as gl
 from memsgyro_sim.sim.filters import butter_sos, butterworth_enbw
-from memsgyro_sim.sim.integrator import DP5, LawsonPropagators
+from memsgyro_sim.sim.integrator import DP5, KINEMATIC_ROWS, LawsonPropagators
 from memsgyro_sim.sim.thermal_noise import (increment_covariance, increment_factor,
                                             input_matrix, load_directions)
 
@@ -134,6 +134,8 @@ class GyroSimulator:
         self.output_period = 1.0 / self.output_rate
         self._y_ref = np.r_[resp.y_eq[:6], np.zeros(6)]
         self._scales = state_scales(self.dyn)
+        self.linearisations = 0         # how often L and its exponentials were computed
+        self._jacobian = RateJacobian(self.dyn, resp.y_eq, resp.volts)
         # Brownian loads: independent directions per damper, and the state's response to them.
         kT = Boltzmann * self.device.environment.temperature
         thermo = noise and cfg.noise.thermomechanical
@@ -279,15 +281,15 @@ class GyroSimulator:
         """Lawson-DP5 propagators about the operating point in a frame turning at w: L is
         the Jacobian there (film springs, electrostatic softening, Coriolis and centrifugal
         terms propagated exactly), its kinematic rows exact."""
-        resp = self.response
-        J = jacobian(self.dyn, resp.y_eq, resp.volts, w_frame=w) if np.any(w) else resp.J
-        L = J.copy()
-        L[:6] = np.c_[np.zeros((6, 6)), np.eye(6)]
+        L = self._jacobian(w)
+        L[:6] = KINEMATIC_ROWS
         self._prop = LawsonPropagators(L, self.h, DP5, self._scales)
         # The Brownian increment's factor G by columns, G^T, as `gyro_loop` takes it.
         self._thermal = np.ascontiguousarray(increment_factor(
-            increment_covariance(L, self._noise_input, self.h), self._scales).T)
+            increment_covariance(self._prop.spectrum, self._noise_input, self.h),
+            self._scales).T)
         self._w_lin = w.copy()
+        self.linearisations += 1
 
     def advance(self, n: int = 1) -> GyroSamples:
         """Integrate n output periods; returns their samples."""

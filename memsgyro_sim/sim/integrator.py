@@ -30,7 +30,6 @@ from itertools import combinations
 
 import numpy as np
 from scipy.integrate import solve_ivp
-from scipy.linalg import expm
 
 from memsgyro_sim.analysis.equilibrium import state_scales
 from memsgyro_sim.jit import kernel, kernel_by_type
@@ -38,6 +37,7 @@ from memsgyro_sim.model.dynamics import Dynamics
 from memsgyro_sim.model.equations_of_motion import gap_fraction, rhs
 from memsgyro_sim.sim.inputs import Inputs
 from memsgyro_sim.sim.simd_products import column_products
+from memsgyro_sim.sim.spectral import Spectrum
 
 
 class PullIn(RuntimeError):
@@ -85,6 +85,7 @@ FACTORED_GROWTH_LIMIT = 1e3
 # Couplings in L whose accelerations at typical amplitudes are below this fraction of a
 # coordinate's own are moved to N, so that L may split into two uncoupled halves.
 DECOUPLE_TOL = 1e-12
+KINEMATIC_ROWS = np.c_[np.zeros((6, 6)), np.eye(6)]     # d(positions)/dt = rates
 
 
 def coordinate_halves(L: np.ndarray, scales: np.ndarray):
@@ -115,19 +116,22 @@ def coordinate_halves(L: np.ndarray, scales: np.ndarray):
 
 def _layout(M: np.ndarray, halves: bool, rates_only: bool = False,
             accel_rows: bool = False) -> np.ndarray:
-    """A permuted 12 x 12 matrix as the kernel stores it, transposed (columns first).
+    """Permuted 12 x 12 matrices (..., 12, 12) as the kernel stores them, transposed
+    (columns first).
 
-    Whole: (12, 12), out[k, r] = M[r, k]. Halves: the two diagonal 6 x 6 blocks,
-    (2, 6, 6), out[b, k, r] = M[6 b + r, 6 b + k]. rates_only keeps the columns of the rate
-    slots (whole: 6..11; each half: its last three), accel_rows the rows of the rate slots.
+    Whole: (..., 12, 12), out[k, r] = M[r, k]. Halves: the two diagonal 6 x 6 blocks,
+    (..., 2, 6, 6), out[b, k, r] = M[6 b + r, 6 b + k]. rates_only keeps the columns of the
+    rate slots (whole: 6..11; each half: its last three), accel_rows the rows of the rate
+    slots.
     """
     if not halves:
-        T = M.T
-        T = T[6:] if rates_only else T
-        return np.ascontiguousarray(T[:, 6:] if accel_rows else T)
-    B = np.stack([M[6 * b:6 * b + 6, 6 * b:6 * b + 6].T for b in range(2)])
-    B = B[:, 3:] if rates_only else B
-    return np.ascontiguousarray(B[:, :, 3:] if accel_rows else B)
+        T = np.swapaxes(M, -1, -2)
+        T = T[..., 6:, :] if rates_only else T
+        return np.ascontiguousarray(T[..., 6:] if accel_rows else T)
+    B = np.stack([np.swapaxes(M[..., 6 * b:6 * b + 6, 6 * b:6 * b + 6], -1, -2)
+                  for b in range(2)], axis=-3)
+    B = B[..., 3:, :] if rates_only else B
+    return np.ascontiguousarray(B[..., 3:] if accel_rows else B)
 
 
 class LawsonPropagators:
@@ -150,7 +154,7 @@ class LawsonPropagators:
 
     def __init__(self, L: np.ndarray, h: float, tableau: Tableau, scales=None):
         L = np.array(L, float)
-        if L.shape != (12, 12) or np.any(L[:6, :6] != 0) or np.any(L[:6, 6:] != np.eye(6)):
+        if L.shape != (12, 12) or not np.array_equal(L[:6], KINEMATIC_ROWS):
             raise ValueError('L must be a 12 x 12 state matrix with kinematic rows [0 1]')
         if not (h > 0 and np.isfinite(h)):
             raise ValueError(f'time step must be > 0 s, got {h}')
@@ -168,35 +172,30 @@ class LawsonPropagators:
                                  + [6 + d for d in second], np.int64)
         self.L = L
         halves = not self.coupled
-        Lp = L[np.ix_(self.perm, self.perm)]
+        Lp = L[self.perm][:, self.perm]
         c = np.array(tableau.c)
         s = len(c)
         a = np.zeros((s + 1, s))                    # row s: the weights b
         for i, row in enumerate(tableau.a):
             a[i, :len(row)] = row
         a[s] = tableau.b
-        self.growth = float(np.exp(h * max(0.0, -np.linalg.eigvals(L).real.min())))
+        self.spectrum = Spectrum(L, scales)         # of the L propagated, natural order
+        self.growth = float(np.exp(h * self.spectrum.max_damping_rate))
         self.factored = self.growth <= FACTORED_GROWTH_LIMIT
-        cache = {}
-
-        def ex(t):
-            if t not in cache:
-                cache[t] = expm(t * h * Lp)
-            return cache[t]
-
         self.c, self.a = c, a
-        t = np.r_[c, 1.0]                           # stage times, then the step's end
-        self.Pt = np.ascontiguousarray([_layout(ex(ti), halves) for ti in t])
+        t = np.append(c, 1.0)                       # stage times, then the step's end
+        pairs = ([] if self.factored else
+                 [(i, j) for i in range(s + 1) for j in range(i) if a[i, j] != 0.0])
+        times = np.concatenate([t, -c if self.factored else [t[i] - c[j] for i, j in pairs]])
+        E = self.spectrum.exp(h * times, self.perm)
+        self.Pt = _layout(E[:s + 1], halves)
         if self.factored:
-            self.Nt = np.ascontiguousarray(
-                [_layout(ex(-ci), halves, rates_only=True) for ci in c])[:, None]
+            self.Nt = _layout(E[s + 1:], halves, rates_only=True)[:, None]
         else:
             shape = _layout(Lp, halves, rates_only=True).shape
             self.Nt = np.zeros((s + 1, s) + shape)  # [i, j]: into stage i (s: end) from j
-            for i in range(s + 1):
-                for j in range(i):
-                    if a[i, j] != 0.0:
-                        self.Nt[i, j] = _layout(ex(t[i] - c[j]), halves, rates_only=True)
+            for (i, j), Eij in zip(pairs, _layout(E[s + 1:], halves, rates_only=True)):
+                self.Nt[i, j] = Eij
         self.Lt = _layout(Lp, halves, accel_rows=True)
         self.args = (self.c, self.a, self.factored, self.perm, self.Pt, self.Nt, self.Lt)
 

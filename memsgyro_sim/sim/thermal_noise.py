@@ -7,13 +7,15 @@ hold, whose power falls as (sin(pi f h) / (pi f h))^2: 12 % low at the drive fre
 5 steps per drive period. Instead the state increment the load causes over a step is drawn
 exactly for the linearised dynamics dx = L x dt + B dW: Gaussian, zero mean, covariance
 Q_d = int_0^h e^{sL} B B^T e^{sL^T} ds (Van Loan 1978, "Computing integrals involving the
-matrix exponential", IEEE Trans. Autom. Control 23:395), added to the state after the step.
+matrix exponential", IEEE Trans. Autom. Control 23:395; here from L's eigenbasis,
+`spectral`), added to the state after the step.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import expm
+
+from memsgyro_sim.sim.spectral import Spectrum
 
 # Eigen-directions of Q_d (in state-scaled units) below this fraction of the largest
 # carry no noise (a degree of freedom without damping).
@@ -45,28 +47,13 @@ def input_matrix(dyn, y, volts, w_frame, elements, vectors) -> np.ndarray:
     return B
 
 
-def increment_covariance(L: np.ndarray, B: np.ndarray, h: float) -> np.ndarray:
-    """Q_d = int_0^h e^{sL} B B^T e^{sL^T} ds.
-
-    Van Loan's block exponential at h / 2^k, then k doublings Q(2t) = Q(t) + e^{tL} Q(t)
-    e^{tL^T}: the block holds e^{-tL}, which grows like e^{t sigma} for a mode damped at
-    rate sigma, so t is halved until t sigma <= 1; the doublings add positive terms only.
-    """
-    n = L.shape[0]
+def increment_covariance(spectrum: Spectrum, B: np.ndarray, h: float) -> np.ndarray:
+    """Q_d = int_0^h e^{sL} B B^T e^{sL^T} ds for L = spectrum.L (`Spectrum.noise_integral`;
+    the gyro passes the Lawson step's, so the increment is exact for the L it propagates)."""
+    n = spectrum.L.shape[0]
     if B.shape[1] == 0:                              # no damper carries noise
         return np.zeros((n, n))
-    sigma = max(0.0, -np.linalg.eigvals(L).real.min())
-    k = int(np.ceil(np.log2(h * sigma))) if h * sigma > 1.0 else 0
-    t = h / 2 ** k
-    M = np.zeros((2 * n, 2 * n))
-    M[:n, :n], M[:n, n:], M[n:, n:] = -L, B @ B.T, L.T
-    F = expm(M * t)
-    Q = F[n:, n:].T @ F[:n, n:]
-    P = F[n:, n:].T                                  # e^{tL}
-    for _ in range(k):
-        Q = Q + P @ Q @ P.T
-        P = P @ P
-    return 0.5 * (Q + Q.T)
+    return spectrum.noise_integral(B @ B.T, h)
 
 
 def increment_factor(Q: np.ndarray, scales: np.ndarray) -> np.ndarray:
