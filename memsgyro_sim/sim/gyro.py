@@ -80,12 +80,13 @@ class GyroSamples:
 
     @classmethod
     def empty(cls, n: int) -> 'GyroSamples':
-        shapes = {'truth': (n, 3), 'position': (n, 6), 'velocity': (n, 6), 'effort': (n, 6)}
-        out = {}
-        for f in fields(cls):
-            dtype = bool if f.name in ('locked', 'pulled_in') else float
-            out[f.name] = np.zeros(shapes.get(f.name, (n,)), dtype)
-        return cls(**out)
+        return cls(*[np.zeros((n,) + width, dtype) for width, dtype in _SAMPLE_COLUMNS])
+
+
+# Per field of GyroSamples, in order: the row's shape and the dtype.
+_SAMPLE_COLUMNS = [({'truth': (3,), 'position': (6,), 'velocity': (6,), 'effort': (6,)}.get(
+    f.name, ()), bool if f.name in ('locked', 'pulled_in') else float)
+    for f in fields(GyroSamples)]
 
 
 def _finite(name: str, value, shape=None) -> np.ndarray:
@@ -288,7 +289,7 @@ class GyroSimulator:
         self._thermal = np.ascontiguousarray(increment_factor(
             increment_covariance(self._prop.spectrum, self._noise_input, self.h),
             self._scales).T)
-        self._w_lin = w.copy()
+        self._w_lin = w.tolist()
         self.linearisations += 1
 
     def advance(self, n: int = 1) -> GyroSamples:
@@ -297,10 +298,10 @@ class GyroSimulator:
             raise ValueError(f'n must be an integer >= 0, got {n!r}')
         out = GyroSamples.empty(n)
         n_steps = n * self.n_sub
-        w = self._c[gl.C_RATE:gl.C_RATE + 3]
-        if (np.max(np.abs(w - self._w_lin)) > RELINEARISE_REL * np.max(np.abs(w))
-                + RELINEARISE_ABS * self.full_scale):
-            self._linearise(w)
+        w = self._c[gl.C_RATE:gl.C_RATE + 3].tolist()     # floats: 3 numbers, no numpy calls
+        if (max(abs(a - b) for a, b in zip(w, self._w_lin))
+                > RELINEARISE_REL * max(map(abs, w)) + RELINEARISE_ABS * self.full_scale):
+            self._linearise(np.array(w))
         if self._waveform is not None:
             tt = self._prop.stage_times(self.t, n_steps)
             vtab = np.array([self._waveform(t) for t in tt.ravel()]).reshape(tt.shape)
