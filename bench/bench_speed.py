@@ -3,6 +3,9 @@
 Measured in one run, on this machine:
 - rtf: closed-loop drive (PLL/AGC), thermomechanical and readout noise on, a 1 rad/s rate
   about the input axis; 2 s of simulated time after a 0.2 s lock, advanced in 0.1 s chunks.
+- rtf_moving_rate: the same, but the commanded rate moves, 1 + 0.5 sin(2 pi t) rad/s, set
+  every 10 ms and advanced 10 ms per command, as a navigation stack driving the node (its
+  default chunk) would; L is relinearised whenever the command has moved by 1.5 %.
 - max_rel_error: at the operating point (noise off, 1 rad/s, the drive locked by the closed
   loop, then held at the NCO's last voltage as a direct-drive sine), 50 ms of the drive (z)
   and sense (y) states against `reference_solution` (DOP853, rtol 1e-10) from the same
@@ -49,6 +52,12 @@ RATE = 1.0                   # rad/s about the rate axis
 LOCK_S, RUN_S, CHUNK_S = 0.2, 2.0, 0.1
 ACCURACY_S = 0.05
 BATCH_DEVICES, BATCH_S = 4, 1.0
+MOVING_CHUNK_S = 0.01        # the node's default chunk_duration
+
+
+def moving_rate(t: float) -> float:
+    """The moving-rate run's command [rad/s] at t s after the lock."""
+    return RATE * (1.0 + 0.5 * np.sin(2 * np.pi * t))
 
 
 def device(steps_per_period: int):
@@ -72,6 +81,21 @@ def closed_loop_rtf(dev) -> float:
     for _ in range(int(round(RUN_S / CHUNK_S))):
         sim.advance(n)
     return RUN_S / (time.perf_counter() - t)
+
+
+def moving_rate_rtf(dev) -> tuple[float, int]:
+    """(RTF, relinearisations) under `moving_rate`, commanded every MOVING_CHUNK_S."""
+    sim = GyroSimulator(dev, seed=0, noise=True)
+    sim.set_frame_rate(rate_vector(sim))
+    sim.run(LOCK_S)
+    n = int(round(MOVING_CHUNK_S * sim.output_rate))
+    axis = rate_vector(sim) / RATE
+    before = sim.linearisations
+    t = time.perf_counter()
+    for _ in range(int(round(RUN_S / MOVING_CHUNK_S))):
+        sim.set_frame_rate(axis * moving_rate(sim.t - LOCK_S))
+        sim.advance(n)
+    return RUN_S / (time.perf_counter() - t), sim.linearisations - before
 
 
 def state_errors(sim: GyroSimulator, fast: np.ndarray, ref: np.ndarray) -> dict:
@@ -180,13 +204,18 @@ def main() -> None:
     print(f'start-up to the first sample (warm cache): {startup:.2f} s', flush=True)
     rtf = closed_loop_rtf(dev)
     print(f'closed loop, noise on: real-time factor {rtf:.1f}', flush=True)
+    moving, relinearised = moving_rate_rtf(dev)
+    print(f'the same under a moving rate, 1 + 0.5 sin(2 pi t) rad/s set every '
+          f'{MOVING_CHUNK_S * 1e3:.0f} ms: real-time factor {moving:.1f} '
+          f'({relinearised} relinearisations in {RUN_S:.0f} s)', flush=True)
     errors, ref_per_s = accuracy(dev)
     print(f'held drive vs DOP853 (rtol 1e-10), {ACCURACY_S * 1e3:.0f} ms at the operating '
           'point: ' + ', '.join(f'{k} {v:.2e}' for k, v in errors.items())
           + f'; reference {ref_per_s:.1f} s per simulated s', flush=True)
     batch = batch_throughput(dev)
     print(f'batch, 2 processes: {batch:.0f} device-s per wall s', flush=True)
-    print(json.dumps({'rtf': round(rtf, 1), 'speedup_vs_reference': round(rtf * ref_per_s),
+    print(json.dumps({'rtf': round(rtf, 1), 'rtf_moving_rate': round(moving, 1),
+                      'speedup_vs_reference': round(rtf * ref_per_s),
                       'max_rel_error': float(f'{max(errors.values()):.3g}'),
                       'batch_device_s_per_s': round(batch, 1), 'startup_s': round(startup, 2),
                       'steps_per_drive_period': args.steps_per_period}))
