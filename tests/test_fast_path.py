@@ -27,6 +27,8 @@
    fed the command filter's closed-form response. Same error measure and tolerance as 1
    (measured at 8 steps per drive period: z 3.0e-7, y 1.4e-6; without relinearising, y
    3.1e-5).
+   A rate that comes back takes the linearisation kept for it (within the same bound),
+   and the run is bit for bit the one that computes it again.
 7. `RateJacobian` (ten Jacobians, quadratic in W) against the finite-difference Jacobian
    at other rates, to 1e-12 of its largest entry in the states' units (the fit's only error
    is the difference Jacobian's round-off).
@@ -44,6 +46,7 @@ from memsgyro_sim.model.assembly import DeviceModel
 from memsgyro_sim.model.device import device_from_dict, device_yaml_text, load_device
 from memsgyro_sim.model.dynamics import Dynamics
 from memsgyro_sim.model.electrostatics import electrostatic_load, min_gap_fraction
+from memsgyro_sim.sim import gyro as gyro_module
 from memsgyro_sim.sim import integrator
 from memsgyro_sim.sim.gyro import GyroSimulator
 from memsgyro_sim.sim.inputs import Inputs
@@ -258,6 +261,26 @@ def test_a_moving_rate_relinearises_and_matches_the_reference(monkeypatch):
     print(f'{sim.n_sub} steps per ms, {len(relinearised)} relinearisations: {e}')
     assert np.array_equal(relinearised, commands)     # from the rest L to 1 rad/s, then each
     assert max(e.values()) < TOL_LOOP
+
+
+def test_a_rate_that_comes_back_reuses_its_linearisation(monkeypatch):
+    def run(commands):
+        sim = GyroSimulator(midos(), seed=4)
+        out = []
+        for w in commands:
+            sim.set_frame_rate([w, 0.0, 0.0])
+            out.append(sim.advance(3))
+        return sim, np.concatenate([np.c_[o.rate, o.position, o.velocity] for o in out])
+
+    kept, a = run((1.0, 1.3, 1.01))
+    assert (kept.linearisations, kept.linearisation_reuses) == (3, 1)   # rest, 1.0, 1.3
+    assert kept._w_lin == [1.0, 0.0, 0.0]          # 1.01 took 1.0's (1 % off, bound 1.6 %)
+    kept, a = run((1.0, 1.3, 1.0))
+    assert (kept.linearisations, kept.linearisation_reuses) == (3, 1)
+    monkeypatch.setattr(gyro_module, 'LINEARISATIONS_KEPT', 0)
+    fresh, b = run((1.0, 1.3, 1.0))
+    assert (fresh.linearisations, fresh.linearisation_reuses) == (4, 0)
+    assert np.array_equal(a, b)                    # the kept L is the one computed again
 
 
 # --- 7. the Jacobian's rate dependence -------------------------------------------------------

@@ -50,10 +50,14 @@ PLL_RANGE_BANDWIDTHS = 20.0
 DETECTOR_ORDER = 4
 # The Lawson split propagates the frame rate's Coriolis and centrifugal terms exactly,
 # linearised at a rate W_L; W - W_L (the command filter's transients) stays in the
-# remainder, whose share of the sense error at 10 steps per millisecond is 6.5e-4 per unit
-# (W - W_L) / W. W_L follows the command when they differ by more than this fraction of the
-# command plus this fraction of full scale (1.5 % -> at most 1e-5 more error).
+# remainder. W_L follows the command when they differ by more than this fraction of the
+# command plus this fraction of full scale: at 10 steps per millisecond the sense error
+# over 50 ms is 3.3e-5 with W_L = W, 3.4e-5 at 1.5 % off, 5.2e-5 at 5 % (performance.md).
 RELINEARISE_REL, RELINEARISE_ABS = 0.015, 1e-4
+# Linearisations kept for reuse (~15 kB each): a rate that comes back (a rate table's
+# plateaus, an oscillating manoeuvre) takes the kept one nearest to it within the bound
+# above instead of a new one (0.45 ms); beyond this many the oldest is dropped.
+LINEARISATIONS_KEPT = 256
 LOOP_DAMPING = 1 / np.sqrt(2)
 
 
@@ -135,7 +139,9 @@ class GyroSimulator:
         self.output_period = 1.0 / self.output_rate
         self._y_ref = np.r_[resp.y_eq[:6], np.zeros(6)]
         self._scales = state_scales(self.dyn)
-        self.linearisations = 0         # how often L and its exponentials were computed
+        self.linearisations = 0         # how often L and its exponentials were computed,
+        self.linearisation_reuses = 0   # and how often a kept one was taken instead
+        self._kept, self._kept_rates = [], np.empty((0, 3))
         self._jacobian = RateJacobian(self.dyn, resp.y_eq, resp.volts)
         # Brownian loads: independent directions per damper, and the state's response to them.
         kT = Boltzmann * self.device.environment.temperature
@@ -281,7 +287,7 @@ class GyroSimulator:
     def _linearise(self, w: np.ndarray) -> None:
         """Lawson-DP5 propagators about the operating point in a frame turning at w: L is
         the Jacobian there (film springs, electrostatic softening, Coriolis and centrifugal
-        terms propagated exactly), its kinematic rows exact."""
+        terms propagated exactly), its kinematic rows exact; kept for reuse."""
         L = self._jacobian(w)
         L[:6] = KINEMATIC_ROWS
         self._prop = LawsonPropagators(L, self.h, DP5, self._scales)
@@ -291,6 +297,23 @@ class GyroSimulator:
             self._scales).T)
         self._w_lin = w.tolist()
         self.linearisations += 1
+        self._kept.append((self._prop, self._thermal))
+        self._kept_rates = np.vstack([self._kept_rates, w])
+        if len(self._kept) > LINEARISATIONS_KEPT:
+            del self._kept[0]
+            self._kept_rates = self._kept_rates[1:]
+
+    def _follow_rate(self, w: list, bound: float) -> None:
+        """L linearised within `bound` of the rate w (max over axes): the nearest kept one,
+        or a new one at w."""
+        dist = np.abs(self._kept_rates - w).max(axis=1)
+        k = int(np.argmin(dist)) if len(dist) else -1
+        if k < 0 or dist[k] > bound:
+            self._linearise(np.array(w))
+            return
+        self._prop, self._thermal = self._kept[k]
+        self._w_lin = self._kept_rates[k].tolist()
+        self.linearisation_reuses += 1
 
     def advance(self, n: int = 1) -> GyroSamples:
         """Integrate n output periods; returns their samples."""
@@ -299,9 +322,9 @@ class GyroSimulator:
         out = GyroSamples.empty(n)
         n_steps = n * self.n_sub
         w = self._c[gl.C_RATE:gl.C_RATE + 3].tolist()     # floats: 3 numbers, no numpy calls
-        if (max(abs(a - b) for a, b in zip(w, self._w_lin))
-                > RELINEARISE_REL * max(map(abs, w)) + RELINEARISE_ABS * self.full_scale):
-            self._linearise(np.array(w))
+        bound = RELINEARISE_REL * max(map(abs, w)) + RELINEARISE_ABS * self.full_scale
+        if max(abs(a - b) for a, b in zip(w, self._w_lin)) > bound:
+            self._follow_rate(w, bound)
         if self._waveform is not None:
             tt = self._prop.stage_times(self.t, n_steps)
             vtab = np.array([self._waveform(t) for t in tt.ravel()]).reshape(tt.shape)
