@@ -5,7 +5,8 @@ Measured in one run, on this machine:
   about the input axis; 2 s of simulated time after a 0.2 s lock, advanced in 0.1 s chunks.
 - rtf_moving_rate: the same, but the commanded rate moves, 1 + 0.5 sin(2 pi t) rad/s, set
   every 10 ms and advanced 10 ms per command, as a navigation stack driving the node (its
-  default chunk) would; L is relinearised whenever the command has moved by 1.5 %.
+  default chunk) would; L follows the command whenever it has moved by 1.5 % (a new one,
+  or one kept from an earlier pass within that bound).
 - max_rel_error: at the operating point (noise off, 1 rad/s, the drive locked by the closed
   loop, then held at the NCO's last voltage as a direct-drive sine), 50 ms of the drive (z)
   and sense (y) states against `reference_solution` (DOP853, rtol 1e-10) from the same
@@ -83,19 +84,21 @@ def closed_loop_rtf(dev) -> float:
     return RUN_S / (time.perf_counter() - t)
 
 
-def moving_rate_rtf(dev) -> tuple[float, int]:
-    """(RTF, relinearisations) under `moving_rate`, commanded every MOVING_CHUNK_S."""
+def moving_rate_rtf(dev) -> tuple[float, int, int]:
+    """(RTF, linearisations computed, kept ones reused) under `moving_rate`, commanded every
+    MOVING_CHUNK_S."""
     sim = GyroSimulator(dev, seed=0, noise=True)
     sim.set_frame_rate(rate_vector(sim))
     sim.run(LOCK_S)
     n = int(round(MOVING_CHUNK_S * sim.output_rate))
     axis = rate_vector(sim) / RATE
-    before = sim.linearisations
+    before = sim.linearisations, sim.linearisation_reuses
     t = time.perf_counter()
     for _ in range(int(round(RUN_S / MOVING_CHUNK_S))):
         sim.set_frame_rate(axis * moving_rate(sim.t - LOCK_S))
         sim.advance(n)
-    return RUN_S / (time.perf_counter() - t), sim.linearisations - before
+    return (RUN_S / (time.perf_counter() - t), sim.linearisations - before[0],
+            sim.linearisation_reuses - before[1])
 
 
 def state_errors(sim: GyroSimulator, fast: np.ndarray, ref: np.ndarray) -> dict:
@@ -204,10 +207,10 @@ def main() -> None:
     print(f'start-up to the first sample (warm cache): {startup:.2f} s', flush=True)
     rtf = closed_loop_rtf(dev)
     print(f'closed loop, noise on: real-time factor {rtf:.1f}', flush=True)
-    moving, relinearised = moving_rate_rtf(dev)
+    moving, computed, reused = moving_rate_rtf(dev)
     print(f'the same under a moving rate, 1 + 0.5 sin(2 pi t) rad/s set every '
-          f'{MOVING_CHUNK_S * 1e3:.0f} ms: real-time factor {moving:.1f} '
-          f'({relinearised} relinearisations in {RUN_S:.0f} s)', flush=True)
+          f'{MOVING_CHUNK_S * 1e3:.0f} ms: real-time factor {moving:.1f} (in {RUN_S:.0f} s '
+          f'{computed} linearisations computed, {reused} kept ones reused)', flush=True)
     errors, ref_per_s = accuracy(dev)
     print(f'held drive vs DOP853 (rtol 1e-10), {ACCURACY_S * 1e3:.0f} ms at the operating '
           'point: ' + ', '.join(f'{k} {v:.2e}' for k, v in errors.items())
