@@ -23,10 +23,11 @@
 5. Noise is drawn step by step inside the loop: a seed gives the same run however it is
    split into advance() calls.
 6. A moving rate: the command steps by 3 % every 2 ms (each step relinearises: new L from
-   `RateJacobian`, new exponentials and Brownian factor from `Spectrum`), against DOP853
-   fed the command filter's closed-form response. Same error measure and tolerance as 1
-   (measured at 8 steps per drive period: z 3.0e-7, y 1.4e-6; without relinearising, y
-   3.1e-5).
+   `RateJacobian`, new exponentials and Brownian factor from `Spectrum`), and then back
+   down (each step takes the L kept from the way up), against DOP853 fed the command
+   filter's closed-form response. Same error measure and tolerance as 1 (measured at 8
+   steps per drive period: z 3.0e-7, y 1.4e-6 up, y 1.7e-6 up and down; without
+   relinearising, y 3.1e-5 up).
    A rate that comes back takes the linearisation kept for it (within the same bound),
    and the run is bit for bit the one that computes it again.
 7. `RateJacobian` (ten Jacobians, quadratic in W) against the finite-difference Jacobian
@@ -230,7 +231,15 @@ class FilteredSteps:
         return [float(x) for x in self.t if t0 < x < t1]
 
 
-def test_a_moving_rate_relinearises_and_matches_the_reference(monkeypatch):
+UP = 1.03 ** np.arange(10)
+
+
+@pytest.mark.parametrize('commands, computed', [
+    (RATE_X * UP, RATE_X * UP),                                # each step a new L
+    (RATE_X * np.r_[UP, UP[-2::-1]], RATE_X * UP),             # back down: the kept ones
+])
+def test_a_moving_rate_relinearises_and_matches_the_reference(monkeypatch, commands,
+                                                               computed):
     sim = GyroSimulator(midos(), noise=False, drive_mode='direct')
     sim.set_frame_rate([RATE_X, 0.0, 0.0])
     sim.reset()
@@ -239,8 +248,7 @@ def test_a_moving_rate_relinearises_and_matches_the_reference(monkeypatch):
     relinearised = []
     linearise = sim._linearise
     monkeypatch.setattr(sim, '_linearise', lambda w: (relinearised.append(w[0]), linearise(w)))
-    n_steps, every = 10, 2                            # command steps, ms between them
-    commands = RATE_X * 1.03 ** np.arange(n_steps)
+    n_steps, every = len(commands), 2                 # command steps, ms between them
     parts = []
     for w in commands:
         sim.set_frame_rate([w, 0.0, 0.0])
@@ -259,7 +267,7 @@ def test_a_moving_rate_relinearises_and_matches_the_reference(monkeypatch):
     e = {name: motion_error(sim, fast, ref.y[1:], i) for name, i in
          (('z', sim.response.drive_index), ('y', sim.response.sense_index))}
     print(f'{sim.n_sub} steps per ms, {len(relinearised)} relinearisations: {e}')
-    assert np.array_equal(relinearised, commands)     # from the rest L to 1 rad/s, then each
+    assert np.array_equal(relinearised, computed)     # from the rest L to 1 rad/s, then each
     assert max(e.values()) < TOL_LOOP
 
 
