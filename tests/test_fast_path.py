@@ -29,7 +29,8 @@
    steps per drive period: z 3.0e-7, y 1.4e-6 up, y 1.7e-6 up and down; without
    relinearising, y 3.1e-5 up).
    A rate that comes back takes the linearisation kept for it (within the same bound),
-   and the run is bit for bit the one that computes it again.
+   and the run is bit for bit the one that computes it again. `compile_layouts` leaves no
+   layout of L for a coupled rate to compile.
 7. `RateJacobian` (ten Jacobians, quadratic in W) against the finite-difference Jacobian
    at other rates, to 1e-12 of its largest entry in the states' units (the fit's only error
    is the difference Jacobian's round-off).
@@ -289,6 +290,20 @@ def test_a_rate_that_comes_back_reuses_its_linearisation(monkeypatch):
     fresh, b = run((1.0, 1.3, 1.0))
     assert (fresh.linearisations, fresh.linearisation_reuses) == (4, 0)
     assert np.array_equal(a, b)                    # the kept L is the one computed again
+
+
+def test_compile_layouts_leaves_nothing_to_compile_for_a_coupled_rate():
+    sim = GyroSimulator(midos(), seed=2)
+    before = sim.state
+    sim.compile_layouts()
+    assert np.array_equal(sim.state, before) and sim.t == 0.0      # integrates nothing
+    loop = gyro_module.gl.gyro_loop
+    layouts = {sig[10][4].ndim for sig in loop.signatures}         # prop.args' Pt
+    assert {3, 4} <= layouts                                       # whole and halves
+    n = len(loop.signatures)
+    sim.set_frame_rate([0.3, 0.3, 1.0])
+    sim.advance(2)
+    assert sim._prop.coupled and len(loop.signatures) == n
 
 
 # --- 7. the Jacobian's rate dependence -------------------------------------------------------

@@ -7,7 +7,8 @@ in docs/ros-interface.md.  In short:
 
 - commands act from the next output sample after they are received;
 - ``realtime``: a steady-clock timer every ``chunk_duration`` advances the simulation to
-  the wall clock (at most 0.1 s per tick, so commands keep being served when it lags);
+  the wall clock (at most 0.1 s per tick, so commands keep being served when it lags); the
+  loop is compiled for every layout before the node starts (``compile_layouts``);
   ``fast``: a zero-period timer advances ``chunk_duration`` per tick and publishes
   ``/clock`` after each chunk; ``external``: each ``/clock`` message advances the simulation
   to its time;
@@ -111,6 +112,8 @@ class GyroNode(Node):
         self.add_post_set_parameters_callback(self._apply)
         p = self._p = declare_parameters(self, SPECS)
         sim = self._make_simulator(p)
+        if p['time_mode'] == 'realtime':
+            sim.compile_layouts()            # no compilation stall in the middle of a run
         self._period = float(sim.output_period)
         self._chunk = max(1, round(p['chunk_duration'] / self._period))
         self._max_step = max(1, round(_MAX_STEP_S / self._period))

@@ -330,6 +330,11 @@ class GyroSimulator:
             vtab = np.array([self._waveform(t) for t in tt.ravel()]).reshape(tt.shape)
         else:
             vtab = np.zeros((0, len(self._prop.c)))
+        self._loop(out, vtab)
+        return out
+
+    def _loop(self, out: GyroSamples, vtab: np.ndarray) -> None:
+        """The compiled loop over len(out) output samples with the current propagators."""
         gl.gyro_loop(self._y, self._s, self._fr, self._zd, self._zs, self._p, self._c,
                      self._vbase, vtab, self.dyn.kernel_args, self._prop.args, self._y_ref,
                      self._phi_stage, self._phi_full, self._sos_d, self._sos_s, self._rng,
@@ -337,7 +342,20 @@ class GyroSimulator:
                      out.t, out.rate, out.quadrature, out.truth, out.drive_amplitude,
                      out.drive_frequency, out.agc_voltage, out.locked, out.position,
                      out.velocity, out.effort, out.pulled_in, out.min_gap_fraction)
-        return out
+
+    def compile_layouts(self) -> None:
+        """Compile (or load from numba's cache) the loop for both layouts of L: its two
+        uncoupled halves, and whole, which a rate about more than one axis needs. numba
+        compiles a layout when it is first used, ~45 s on a cold cache; a real-time run
+        calls this first so that its first such rate does not stop it (~20 ms from cache).
+        Integrates nothing."""
+        keep = self._prop
+        L = self._jacobian(np.zeros(3))
+        L[:6] = KINEMATIC_ROWS
+        for scales in (None, self._scales):          # whole, then halves if L splits
+            self._prop = LawsonPropagators(L, self.h, DP5, scales)
+            self._loop(GyroSamples.empty(0), np.zeros((0, len(self._prop.c))))
+        self._prop = keep
 
     def run(self, duration: float) -> GyroSamples:
         """advance() over `duration` seconds (rounded to whole output periods)."""
