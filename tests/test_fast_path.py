@@ -290,6 +290,9 @@ def test_a_rate_that_comes_back_reuses_its_linearisation(monkeypatch):
     fresh, b = run((1.0, 1.3, 1.0))
     assert (fresh.linearisations, fresh.linearisation_reuses) == (4, 0)
     assert np.array_equal(a, b)                    # the kept L is the one computed again
+    monkeypatch.setattr(gyro_module, 'LINEARISATIONS_KEPT', 2)
+    lru, _ = run((1.0, 1.3, 1.0, 1.6))             # 1.0 used last: 1.3 is dropped for 1.6
+    assert [r[0] for r in lru._kept_rates] == [1.0, 1.6]
 
 
 def test_compile_layouts_leaves_nothing_to_compile_for_a_coupled_rate():

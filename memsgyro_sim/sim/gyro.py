@@ -56,7 +56,7 @@ DETECTOR_ORDER = 4
 RELINEARISE_REL, RELINEARISE_ABS = 0.015, 1e-4
 # Linearisations kept for reuse (~15 kB each): a rate that comes back (a rate table's
 # plateaus, an oscillating manoeuvre) takes the kept one nearest to it within the bound
-# above instead of a new one (0.45 ms); beyond this many the oldest is dropped.
+# above instead of a new one (0.45 ms); beyond this many the least recently used goes.
 LINEARISATIONS_KEPT = 256
 LOOP_DAMPING = 1 / np.sqrt(2)
 
@@ -299,9 +299,10 @@ class GyroSimulator:
         self.linearisations += 1
         self._kept.append((self._prop, self._thermal))
         self._kept_rates = np.vstack([self._kept_rates, w])
-        if len(self._kept) > LINEARISATIONS_KEPT:
-            del self._kept[0]
-            self._kept_rates = self._kept_rates[1:]
+        excess = len(self._kept) - LINEARISATIONS_KEPT
+        if excess > 0:                           # the least recently used go first
+            del self._kept[:excess]
+            self._kept_rates = self._kept_rates[excess:]
 
     def _follow_rate(self, w: list, bound: float) -> None:
         """L linearised within `bound` of the rate w (max over axes): the nearest kept one,
@@ -314,6 +315,8 @@ class GyroSimulator:
         self._prop, self._thermal = self._kept[k]
         self._w_lin = self._kept_rates[k].tolist()
         self.linearisation_reuses += 1
+        self._kept.append(self._kept.pop(k))        # now the most recently used
+        self._kept_rates = np.vstack([np.delete(self._kept_rates, k, axis=0), self._w_lin])
 
     def advance(self, n: int = 1) -> GyroSamples:
         """Integrate n output periods; returns their samples."""

@@ -179,7 +179,7 @@ class LawsonPropagators:
         for i, row in enumerate(tableau.a):
             a[i, :len(row)] = row
         a[s] = tableau.b
-        self.spectrum = Spectrum(L, scales)         # of the L propagated, natural order
+        self.spectrum = Spectrum(L)                 # of the L propagated, natural order
         self.growth = float(np.exp(h * self.spectrum.max_damping_rate))
         self.factored = self.growth <= FACTORED_GROWTH_LIMIT
         self.c, self.a = c, a

@@ -2,49 +2,50 @@
 
 Every relinearisation of the gyro (when the commanded rate moves) needs the Lawson step's
 exponentials of one L at a dozen times and the Brownian increment's covariance
-Q_d = int_0^h e^{sL} Q e^{sL^T} ds. With L scaled by a diagonal D (the states' typical
-magnitudes) and diagonalised, D^-1 L D = V diag(lam) V^-1, all of them follow from that
-one eig:
+Q_d = int_0^h e^{sL} Q e^{sL^T} ds. With L balanced by a diagonal D and diagonalised,
+D^-1 L D = V diag(lam) V^-1, all of them follow from that one eig:
 
     e^{tL} = D V diag(e^{t lam}) V^-1 D^-1   (Moler & Van Loan 2003, SIAM Rev. 45:3, method 14)
     Q_d = D V (W o Phi) V^H D,  W = V^-1 D^-1 Q D^-1 V^-H,  Phi_ij = h phi1(h (lam_i + conj lam_j))
 
 (the second by integrating entry by entry in the eigenbasis; phi1(x) = (e^x - 1) / x).
-Their error is about cond(V) times round-off. For a nearly defective L (a critically
-damped mode: cond(V) beyond COND_LIMIT) scipy's expm (scaling and squaring, Al-Mohy &
-Higham 2009) and Van Loan's block exponential (1978, IEEE Trans. Autom. Control 23:395)
-are used instead, ten times slower.
+The exponentials are within about cond(V) round-offs of exact, Q_d within about cond(V)^2
+(V^-1 enters it twice). Beyond EXP_COND_LIMIT, resp. NOISE_COND_LIMIT (a nearly defective
+L: a critically damped mode) scipy's expm (scaling and squaring, Al-Mohy & Higham 2009)
+and Van Loan's block exponential (1978, IEEE Trans. Autom. Control 23:395) are used
+instead, ten times slower. midos_gyro's balanced L has cond(V) ~2.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import expm, matrix_balance
+from scipy.linalg import expm
+from scipy.linalg.lapack import dgebal
 
-# Largest cond(V) (1-norm, V's columns of unit length) for which the eigenbasis is used:
-# then the exponentials are within ~1e4 round-offs (~1e-12) of the exact ones.
-COND_LIMIT = 1e4
+# Largest cond(V) (1-norm, V's columns of unit length) for which the eigenbasis is used,
+# so that the results stay within ~1e-12 of exact: measured 7e-13 for e^{tL} at cond 1e4,
+# and for Q_d ~eps cond^2 / 5 (1.2e-11 measured at cond 450, so ~4e-13 at 100).
+EXP_COND_LIMIT, NOISE_COND_LIMIT = 1e4, 1e2
 
 
 class Spectrum:
-    """The eigendecomposition of a real square L, in the units `scales` (the states' typical
-    magnitudes) or, without them, balanced (LAPACK's gebal through scipy's matrix_balance,
-    a diagonal D that evens out the norms of rows and columns): either way a state matrix
-    of metres, radians and their rates has cond(V) of 1e2 or less instead of ~1e6."""
+    """The eigendecomposition of a real square L, balanced first (LAPACK's dgebal, called
+    directly: scipy's matrix_balance wraps it in 25 us of Python; a diagonal D of powers of
+    2 that evens out the norms of rows and columns, which for a state matrix of metres,
+    radians and their rates lowers cond(V) from ~1e6 to ~1)."""
 
-    def __init__(self, L: np.ndarray, scales=None):
+    def __init__(self, L: np.ndarray):
         self.L = L = np.asarray(L, float)
-        if scales is None:
-            _, (scales, _) = matrix_balance(L, permute=False, separate=True)
-        self.d = d = np.asarray(scales, float)
-        self.lam, V = np.linalg.eig(L / d[:, None] * d[None, :])
+        balanced, _, _, self.d, info = dgebal(L, scale=1, permute=0)
+        if info != 0:
+            raise ValueError(f'LAPACK dgebal failed (info {info}) on L')
+        self.lam, V = np.linalg.eig(balanced)
         try:
             Vi = np.linalg.inv(V)
             self.cond = float(np.abs(V).sum(0).max() * np.abs(Vi).sum(0).max())
         except np.linalg.LinAlgError:
             Vi, self.cond = None, np.inf
         self.V, self.Vi = V, Vi
-        self.diagonal = self.cond <= COND_LIMIT
 
     @property
     def max_damping_rate(self) -> float:
@@ -55,7 +56,7 @@ class Spectrum:
         """(len(times), n, n): e^{t L} for each t, rows and columns in `order` if given."""
         times = np.asarray(times, float)
         order = np.arange(self.L.shape[0]) if order is None else np.asarray(order)
-        if not self.diagonal:
+        if self.cond > EXP_COND_LIMIT:
             return np.array([expm(t * self.L)[np.ix_(order, order)] for t in times])
         d = self.d[order]
         E = ((self.V[order][None] * np.exp(np.multiply.outer(times, self.lam))[:, None, :])
@@ -64,7 +65,7 @@ class Spectrum:
 
     def noise_integral(self, Q: np.ndarray, h: float) -> np.ndarray:
         """int_0^h e^{sL} Q e^{sL^T} ds for a symmetric Q."""
-        if not self.diagonal:
+        if self.cond > NOISE_COND_LIMIT:
             return _van_loan(self.L, Q, h, self.max_damping_rate)
         d, V, Vi = self.d, self.V, self.Vi
         W = Vi @ (Q / np.outer(d, d)) @ Vi.conj().T
