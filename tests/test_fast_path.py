@@ -292,17 +292,20 @@ def test_a_rate_that_comes_back_reuses_its_linearisation(monkeypatch):
     assert np.array_equal(a, b)                    # the kept L is the one computed again
     monkeypatch.setattr(gyro_module, 'LINEARISATIONS_KEPT', 2)
     lru, _ = run((1.0, 1.3, 1.0, 1.6))             # 1.0 used last: 1.3 is dropped for 1.6
-    assert [r[0] for r in lru._kept_rates] == [1.0, 1.6]
+    assert [r[0] for r in lru._kept] == [1.0, 1.6]      # kept rates, least recent first
 
 
-def test_compile_layouts_leaves_nothing_to_compile_for_a_coupled_rate():
+def test_compile_layouts_leaves_nothing_to_compile_for_a_coupled_rate(monkeypatch):
     sim = GyroSimulator(midos(), seed=2)
     before = sim.state
-    sim.compile_layouts()
-    assert np.array_equal(sim.state, before) and sim.t == 0.0      # integrates nothing
     loop = gyro_module.gl.gyro_loop
-    layouts = {sig[10][4].ndim for sig in loop.signatures}         # prop.args' Pt
-    assert {3, 4} <= layouts                                       # whole and halves
+    layouts = []                                   # Pt.ndim per call: 3 whole, 4 halves
+    monkeypatch.setattr(gyro_module.gl, 'gyro_loop',
+                        lambda *args: (layouts.append(args[10][4].ndim), loop(*args)))
+    sim.compile_layouts()
+    monkeypatch.undo()
+    assert sorted(layouts) == [3, 4]
+    assert np.array_equal(sim.state, before) and sim.t == 0.0      # integrates nothing
     n = len(loop.signatures)
     sim.set_frame_rate([0.3, 0.3, 1.0])
     sim.advance(2)

@@ -19,6 +19,7 @@ angular acceleration G_F = dW_F/dt is continuous and bounded.
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass, fields
 from typing import Optional, Union
 
@@ -141,7 +142,7 @@ class GyroSimulator:
         self._scales = state_scales(self.dyn)
         self.linearisations = 0         # how often L and its exponentials were computed,
         self.linearisation_reuses = 0   # and how often a kept one was taken instead
-        self._kept, self._kept_rates = [], np.empty((0, 3))
+        self._kept = OrderedDict()      # rate W_L (3 floats) -> (propagators, G^T), LRU last
         self._jacobian = RateJacobian(self.dyn, resp.y_eq, resp.volts)
         # Brownian loads: independent directions per damper, and the state's response to them.
         kT = Boltzmann * self.device.environment.temperature
@@ -288,35 +289,37 @@ class GyroSimulator:
         """Lawson-DP5 propagators about the operating point in a frame turning at w: L is
         the Jacobian there (film springs, electrostatic softening, Coriolis and centrifugal
         terms propagated exactly), its kinematic rows exact; kept for reuse."""
-        L = self._jacobian(w)
-        L[:6] = KINEMATIC_ROWS
-        self._prop = LawsonPropagators(L, self.h, DP5, self._scales)
+        self._prop = LawsonPropagators(self._state_matrix(w), self.h, DP5, self._scales)
         # The Brownian increment's factor G by columns, G^T, as `gyro_loop` takes it.
         self._thermal = np.ascontiguousarray(increment_factor(
             increment_covariance(self._prop.spectrum, self._noise_input, self.h),
             self._scales).T)
         self._w_lin = w.tolist()
         self.linearisations += 1
-        self._kept.append((self._prop, self._thermal))
-        self._kept_rates = np.vstack([self._kept_rates, w])
-        excess = len(self._kept) - LINEARISATIONS_KEPT
-        if excess > 0:                           # the least recently used go first
-            del self._kept[:excess]
-            self._kept_rates = self._kept_rates[excess:]
+        self._kept[tuple(self._w_lin)] = self._prop, self._thermal
+        while len(self._kept) > LINEARISATIONS_KEPT:
+            self._kept.popitem(last=False)          # the least recently used
+
+    def _state_matrix(self, w: np.ndarray) -> np.ndarray:
+        """L: the Jacobian at the operating point in a frame turning at w, its kinematic
+        rows exact."""
+        L = self._jacobian(w)
+        L[:6] = KINEMATIC_ROWS
+        return L
 
     def _follow_rate(self, w: list, bound: float) -> None:
         """L linearised within `bound` of the rate w (max over axes): the nearest kept one,
         or a new one at w."""
-        dist = np.abs(self._kept_rates - w).max(axis=1)
+        rates = list(self._kept)
+        dist = np.abs(np.array(rates).reshape(-1, 3) - w).max(axis=1)
         k = int(np.argmin(dist)) if len(dist) else -1
         if k < 0 or dist[k] > bound:
             self._linearise(np.array(w))
             return
-        self._prop, self._thermal = self._kept[k]
-        self._w_lin = self._kept_rates[k].tolist()
+        self._prop, self._thermal = self._kept[rates[k]]
+        self._kept.move_to_end(rates[k])
+        self._w_lin = list(rates[k])
         self.linearisation_reuses += 1
-        self._kept.append(self._kept.pop(k))        # now the most recently used
-        self._kept_rates = np.vstack([np.delete(self._kept_rates, k, axis=0), self._w_lin])
 
     def advance(self, n: int = 1) -> GyroSamples:
         """Integrate n output periods; returns their samples."""
@@ -353,8 +356,7 @@ class GyroSimulator:
         calls this first so that its first such rate does not stop it (~20 ms from cache).
         Integrates nothing."""
         keep = self._prop
-        L = self._jacobian(np.zeros(3))
-        L[:6] = KINEMATIC_ROWS
+        L = self._state_matrix(np.zeros(3))
         for scales in (None, self._scales):          # whole, then halves if L splits
             self._prop = LawsonPropagators(L, self.h, DP5, scales)
             self._loop(GyroSamples.empty(0), np.zeros((0, len(self._prop.c))))

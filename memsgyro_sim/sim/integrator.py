@@ -192,9 +192,9 @@ class LawsonPropagators:
         if self.factored:
             self.Nt = _layout(E[s + 1:], halves, rates_only=True)[:, None]
         else:
-            shape = _layout(Lp, halves, rates_only=True).shape
-            self.Nt = np.zeros((s + 1, s) + shape)  # [i, j]: into stage i (s: end) from j
-            for (i, j), Eij in zip(pairs, _layout(E[s + 1:], halves, rates_only=True)):
+            into = _layout(E[s + 1:], halves, rates_only=True)     # one per pair (i, j)
+            self.Nt = np.zeros((s + 1, s) + into.shape[1:])  # [i, j]: into stage i from j
+            for (i, j), Eij in zip(pairs, into):
                 self.Nt[i, j] = Eij
         self.Lt = _layout(Lp, halves, accel_rows=True)
         self.args = (self.c, self.a, self.factored, self.perm, self.Pt, self.Nt, self.Lt)
