@@ -63,12 +63,13 @@ class RateJacobian:
 
     PAIRS = ((0, 1), (0, 2), (1, 2))             # the mixed terms' order in __call__
 
-    def __init__(self, dyn: Dynamics, y0: np.ndarray, volts=None, a_frame=ZERO3):
+    def __init__(self, dyn: Dynamics, y0: np.ndarray, volts=None, a_frame=ZERO3, J0=None):
+        """J0: the Jacobian at rest, `jacobian(dyn, y0, volts, a_frame)`, if already at hand."""
         def J(w):
             return jacobian(dyn, y0, volts, a_frame, np.asarray(w, float))
 
         e = np.eye(3)
-        J0 = J(ZERO3)
+        J0 = J(ZERO3) if J0 is None else J0
         plus, minus = [J(e[a]) for a in range(3)], [J(-e[a]) for a in range(3)]
         linear = [(plus[a] - minus[a]) / 2 for a in range(3)]
         square = [(plus[a] + minus[a]) / 2 - J0 for a in range(3)]

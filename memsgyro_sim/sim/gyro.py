@@ -143,7 +143,7 @@ class GyroSimulator:
         self.linearisations = 0         # how often L and its exponentials were computed,
         self.linearisation_reuses = 0   # and how often a kept one was taken instead
         self._kept = OrderedDict()      # rate W_L (3 floats) -> (propagators, G^T), LRU last
-        self._jacobian = RateJacobian(self.dyn, resp.y_eq, resp.volts)
+        self._jacobian = RateJacobian(self.dyn, resp.y_eq, resp.volts, J0=resp.J)
         # Brownian loads: independent directions per damper, and the state's response to them.
         kT = Boltzmann * self.device.environment.temperature
         thermo = noise and cfg.noise.thermomechanical
