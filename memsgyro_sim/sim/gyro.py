@@ -143,6 +143,7 @@ class GyroSimulator:
         self.linearisations = 0         # how often L and its exponentials were computed,
         self.linearisation_reuses = 0   # and how often a kept one was taken instead
         self._kept = OrderedDict()      # rate W_L (3 floats) -> (propagators, G^T), LRU last
+        self._kept_rates = None         # (keys, their (m, 3) array), rebuilt when keys change
         self._jacobian = RateJacobian(self.dyn, resp.y_eq, resp.volts, J0=resp.J)
         # Brownian loads: independent directions per damper, and the state's response to them.
         kT = Boltzmann * self.device.environment.temperature
@@ -299,6 +300,7 @@ class GyroSimulator:
         self._kept[tuple(self._w_lin)] = self._prop, self._thermal
         while len(self._kept) > LINEARISATIONS_KEPT:
             self._kept.popitem(last=False)          # the least recently used
+        self._kept_rates = None
 
     def _state_matrix(self, w: np.ndarray) -> np.ndarray:
         """L: the Jacobian at the operating point in a frame turning at w, its kinematic
@@ -310,15 +312,18 @@ class GyroSimulator:
     def _follow_rate(self, w: list, bound: float) -> None:
         """L linearised within `bound` of the rate w (max over axes): the nearest kept one,
         or a new one at w."""
-        rates = list(self._kept)
-        dist = np.abs(np.array(rates).reshape(-1, 3) - w).max(axis=1)
+        if self._kept_rates is None:
+            keys = list(self._kept)
+            self._kept_rates = keys, np.array(keys).reshape(-1, 3)
+        keys, rates = self._kept_rates
+        dist = np.abs(rates - w).max(axis=1)
         k = int(np.argmin(dist)) if len(dist) else -1
         if k < 0 or dist[k] > bound:
             self._linearise(np.array(w))
             return
-        self._prop, self._thermal = self._kept[rates[k]]
-        self._kept.move_to_end(rates[k])
-        self._w_lin = list(rates[k])
+        self._prop, self._thermal = self._kept[keys[k]]
+        self._kept.move_to_end(keys[k])
+        self._w_lin = list(keys[k])
         self.linearisation_reuses += 1
 
     def advance(self, n: int = 1) -> GyroSamples:

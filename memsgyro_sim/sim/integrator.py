@@ -26,6 +26,7 @@ scipy's DOP853 at tight tolerance for verification.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cache
 from itertools import combinations
 
 import numpy as np
@@ -100,12 +101,10 @@ def coordinate_halves(L: np.ndarray, scales: np.ndarray):
     cross = np.maximum(np.abs(L[6:, :6]) * scales[None, :6],
                        np.abs(L[6:, 6:]) * scales[None, 6:])
     strong = cross > DECOUPLE_TOL * own[:, None]
-    strong |= strong.T
-    group = list(range(6))                     # union-find over the couplings
-    for x, y in zip(*np.nonzero(strong)):
-        gx, gy = group[x], group[y]
-        group = [gx if g == gy else g for g in group]
-    groups = [[d for d in range(6) if group[d] == g] for g in sorted(set(group))]
+    reach = strong | strong.T | np.eye(6, dtype=bool)
+    for _ in range(3):                  # reach^8: every path among six, the connected groups
+        reach = reach @ reach
+    groups = [np.flatnonzero(reach[g]).tolist() for g in sorted(set(reach.argmax(1).tolist()))]
     for k in range(1, len(groups)):
         for pick in combinations(groups, k):
             first = sorted(d for g in pick for d in g)
@@ -114,24 +113,28 @@ def coordinate_halves(L: np.ndarray, scales: np.ndarray):
     return None
 
 
-def _layout(M: np.ndarray, halves: bool, rates_only: bool = False,
-            accel_rows: bool = False) -> np.ndarray:
-    """Permuted 12 x 12 matrices (..., 12, 12) as the kernel stores them, transposed
-    (columns first).
+@cache
+def _layout(halves: bool, rates_only: bool = False,
+            accel_rows: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """(rows, cols): where the kernel's stored matrices take their entries from a permuted
+    12 x 12 matrix M, transposed (columns first); M[rows, cols] is M so laid out.
 
-    Whole: (..., 12, 12), out[k, r] = M[r, k]. Halves: the two diagonal 6 x 6 blocks,
-    (..., 2, 6, 6), out[b, k, r] = M[6 b + r, 6 b + k]. rates_only keeps the columns of the
-    rate slots (whole: 6..11; each half: its last three), accel_rows the rows of the rate
-    slots.
+    Whole: (12, 12), [k, r] <- M[r, k]. Halves: the two diagonal 6 x 6 blocks, (2, 6, 6),
+    [b, k, r] <- M[6 b + r, 6 b + k]. rates_only keeps the columns of the rate slots (whole:
+    6..11; each half: its last three), accel_rows the rows of the rate slots.
     """
+    flat = np.arange(144).reshape(12, 12)
     if not halves:
-        T = np.swapaxes(M, -1, -2)
-        T = T[..., 6:, :] if rates_only else T
-        return np.ascontiguousarray(T[..., 6:] if accel_rows else T)
-    B = np.stack([np.swapaxes(M[..., 6 * b:6 * b + 6, 6 * b:6 * b + 6], -1, -2)
-                  for b in range(2)], axis=-3)
-    B = B[..., 3:, :] if rates_only else B
-    return np.ascontiguousarray(B[..., 3:] if accel_rows else B)
+        T = flat.T
+        T = T[6:, :] if rates_only else T
+        T = T[:, 6:] if accel_rows else T
+    else:
+        T = np.stack([flat[6 * b:6 * b + 6, 6 * b:6 * b + 6].T for b in range(2)])
+        T = T[:, 3:, :] if rates_only else T
+        T = T[..., 3:] if accel_rows else T
+    rows, cols = np.divmod(np.ascontiguousarray(T), 12)
+    rows.flags.writeable = cols.flags.writeable = False      # shared by every call
+    return rows, cols
 
 
 class LawsonPropagators:
@@ -171,8 +174,6 @@ class LawsonPropagators:
             self.perm = np.array(first + [6 + d for d in first] + second
                                  + [6 + d for d in second], np.int64)
         self.L = L
-        halves = not self.coupled
-        Lp = L[self.perm][:, self.perm]
         c = np.array(tableau.c)
         s = len(c)
         a = np.zeros((s + 1, s))                    # row s: the weights b
@@ -184,20 +185,24 @@ class LawsonPropagators:
         self.factored = self.growth <= FACTORED_GROWTH_LIMIT
         self.c, self.a = c, a
         t = np.append(c, 1.0)                       # stage times, then the step's end
-        pairs = ([] if self.factored else
-                 [(i, j) for i in range(s + 1) for j in range(i) if a[i, j] != 0.0])
-        times = np.concatenate([t, -c if self.factored else [t[i] - c[j] for i, j in pairs]])
-        E = self.spectrum.exp(h * times, self.perm)
-        self.Pt = _layout(E[:s + 1], halves)
+        exp = self.spectrum.exp_entries
+        self.Pt = exp(h * t, *self._entries())
         if self.factored:
-            self.Nt = _layout(E[s + 1:], halves, rates_only=True)[:, None]
+            self.Nt = exp(-h * c, *self._entries(rates_only=True))[:, None]
         else:
-            into = _layout(E[s + 1:], halves, rates_only=True)     # one per pair (i, j)
+            pairs = [(i, j) for i in range(s + 1) for j in range(i) if a[i, j] != 0.0]
+            into = exp(h * np.array([t[i] - c[j] for i, j in pairs]),
+                       *self._entries(rates_only=True))               # one per pair (i, j)
             self.Nt = np.zeros((s + 1, s) + into.shape[1:])  # [i, j]: into stage i from j
             for (i, j), Eij in zip(pairs, into):
                 self.Nt[i, j] = Eij
-        self.Lt = _layout(Lp, halves, accel_rows=True)
+        self.Lt = L[self._entries(accel_rows=True)]
         self.args = (self.c, self.a, self.factored, self.perm, self.Pt, self.Nt, self.Lt)
+
+    def _entries(self, rates_only=False, accel_rows=False) -> tuple[np.ndarray, np.ndarray]:
+        """`_layout` of this layout in L's natural order."""
+        rows, cols = _layout(not self.coupled, rates_only, accel_rows)
+        return self.perm[rows], self.perm[cols]
 
     def work(self) -> np.ndarray:
         """A scratch buffer for `lawson_step`."""

@@ -54,14 +54,19 @@ class Spectrum:
 
     def exp(self, times, order=None) -> np.ndarray:
         """(len(times), n, n): e^{t L} for each t, rows and columns in `order` if given."""
-        times = np.asarray(times, float)
         order = np.arange(self.L.shape[0]) if order is None else np.asarray(order)
+        return self.exp_entries(times, *np.meshgrid(order, order, indexing='ij'))
+
+    def exp_entries(self, times, rows, cols) -> np.ndarray:
+        """(len(times),) + rows.shape: e^{t L}[rows, cols] for each t (index arrays of one
+        shape), each entry as sum_k V_rk e^{t lam_k} (V^-1)_kc scaled by d_r / d_c."""
+        times = np.asarray(times, float)
         if self.cond > EXP_COND_LIMIT:
-            return np.array([expm(t * self.L)[np.ix_(order, order)] for t in times])
-        d = self.d[order]
-        E = ((self.V[order][None] * np.exp(np.multiply.outer(times, self.lam))[:, None, :])
-             @ self.Vi[:, order])
-        return d[:, None] * E.real / d[None, :]
+            return np.array([expm(t * self.L)[rows, cols] for t in times])
+        r, c = np.ravel(rows), np.ravel(cols)
+        E = ((self.V[r] * self.Vi[:, c].T) @ np.exp(np.multiply.outer(self.lam, times))).real
+        E *= (self.d[r] / self.d[c])[:, None]
+        return np.ascontiguousarray(E.T).reshape(times.shape + np.shape(rows))
 
     def noise_integral(self, Q: np.ndarray, h: float) -> np.ndarray:
         """int_0^h e^{sL} Q e^{sL^T} ds for a symmetric Q."""
