@@ -196,13 +196,17 @@ def test_uncoupled_halves_and_pairwise_form_are_the_same_step(midos_dyn, monkeyp
 
 # --- 5. noise --------------------------------------------------------------------------------
 
-def test_a_seed_gives_the_same_run_however_it_is_split():
+def test_a_seed_gives_the_same_run_however_it_is_split(monkeypatch):
     one, two = GyroSimulator(midos(), seed=5), GyroSimulator(midos(), seed=5)
     a = one.advance(7)
     b1, b2 = two.advance(3), two.advance(4)
     assert np.array_equal(a.rate, np.r_[b1.rate, b2.rate])
     assert np.array_equal(a.position, np.r_[b1.position, b2.position])
     assert math.isfinite(a.rate[-1]) and np.std(a.position[:, 4]) > 0
+    # The compiled loop's blocks (their normals drawn in bulk first) do not show either.
+    monkeypatch.setattr(gyro_module, 'SAMPLES_PER_BLOCK', 2)
+    blocks = GyroSimulator(midos(), seed=5).advance(7)              # blocks of 2, 2, 2, 1
+    assert np.array_equal(a.rate, blocks.rate) and np.array_equal(a.position, blocks.position)
 
 
 # --- 6. a moving rate ----------------------------------------------------------------------

@@ -60,6 +60,9 @@ RELINEARISE_REL, RELINEARISE_ABS = 0.015, 1e-4
 # above instead of a new one (0.45 ms); beyond this many the least recently used goes.
 LINEARISATIONS_KEPT = 256
 LOOP_DAMPING = 1 / np.sqrt(2)
+# Output samples per call of the compiled loop: their standard normals (~15 per step) are
+# drawn into one buffer first, ~120 kB at 10 steps per sample, which stays in cache.
+SAMPLES_PER_BLOCK = 100
 
 
 @dataclass
@@ -203,6 +206,7 @@ class GyroSimulator:
                                      cfg.sense.pickoff.displacement_noise]) * nyq,
                            np.array([cfg.noise.drive_voltage_density * nyq]))
         self._rng = np.random.default_rng(self.seed)
+        self._normals = np.empty(0)     # `_loop`'s buffer for a block's standard normals
         self.budget = budget_from_response(self.dyn, resp, self.bandwidth,
                                            **self._noise_on)
         self.rate_variance = (self.budget.rate_noise_density_rad_s_rthz ** 2
@@ -345,14 +349,25 @@ class GyroSimulator:
         return out
 
     def _loop(self, out: GyroSamples, vtab: np.ndarray) -> None:
-        """The compiled loop over len(out) output samples with the current propagators."""
-        gl.gyro_loop(self._y, self._s, self._fr, self._zd, self._zs, self._p, self._c,
-                     self._vbase, vtab, self.dyn.kernel_args, self._prop.args, self._y_ref,
-                     self._phi_stage, self._phi_full, self._sos_d, self._sos_s, self._rng,
-                     (self._noise_flags, self._thermal) + self._noise_std, self._scratch,
-                     out.t, out.rate, out.quadrature, out.truth, out.drive_amplitude,
-                     out.drive_frequency, out.agc_voltage, out.locked, out.position,
-                     out.velocity, out.effort, out.pulled_in, out.min_gap_fraction)
+        """The compiled loop over len(out) output samples with the current propagators, in
+        blocks of up to SAMPLES_PER_BLOCK, each block's standard normals drawn first from
+        the seeded Generator (numpy's bulk draw is the stream of single draws, so a seeded
+        run does not depend on the blocks; passing the Generator itself to numba costs
+        ~11 us per call)."""
+        noise = (self._noise_flags, self._thermal) + self._noise_std
+        per_sample = self.n_sub * gl.draws_per_step(noise)
+        if self._normals.size < SAMPLES_PER_BLOCK * per_sample:
+            self._normals = np.empty(SAMPLES_PER_BLOCK * per_sample)
+        for j0 in range(0, max(len(out), 1), SAMPLES_PER_BLOCK):
+            j1 = min(j0 + SAMPLES_PER_BLOCK, len(out))
+            normals = self._rng.standard_normal(out=self._normals[:(j1 - j0) * per_sample])
+            gl.gyro_loop(self._y, self._s, self._fr, self._zd, self._zs, self._p, self._c,
+                         self._vbase, vtab, self.dyn.kernel_args, self._prop.args,
+                         self._y_ref, self._phi_stage, self._phi_full, self._sos_d,
+                         self._sos_s, normals, noise, self._scratch, j0, j1,
+                         out.t, out.rate, out.quadrature, out.truth, out.drive_amplitude,
+                         out.drive_frequency, out.agc_voltage, out.locked, out.position,
+                         out.velocity, out.effort, out.pulled_in, out.min_gap_fraction)
 
     def compile_layouts(self) -> None:
         """Compile (or load from numba's cache) the loop for both layouts of L: its two

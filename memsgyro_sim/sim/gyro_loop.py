@@ -53,8 +53,14 @@ MODE_CLOSED, MODE_OPEN, MODE_DIRECT = 0, 1, 2
 def scratch(n_elements: int, n_sources: int, prop) -> tuple:
     """The buffers gyro_loop works in (kernels allocate nothing)."""
     s = len(prop.c)
-    return (np.zeros((n_elements, 6)), np.empty(12), np.empty((s, n_sources)),
-            np.empty((s, 3)), np.empty((s, 3)), np.empty((s, 3)), prop.work(), np.empty(12))
+    return (np.zeros((n_elements, 6)), np.empty((s, n_sources)), np.empty((s, 3)),
+            np.empty((s, 3)), np.empty((s, 3)), prop.work(), np.empty(12))
+
+
+def draws_per_step(noise: tuple) -> int:
+    """How many of `gyro_loop`'s normals one step takes, for its `noise` argument."""
+    on, thermal = noise[0], noise[1]
+    return thermal.shape[0] + 2 * int(on[0]) + int(on[1])
 
 
 @kernel
@@ -68,20 +74,23 @@ def _finite(y):
 
 @kernel
 def gyro_loop(y, s, fr, zd, zs, p, c, vbase, vtab, dev, prop, y_ref, phi_stage, phi_full,
-              sos_d, sos_s, rng, noise, scratch,
+              sos_d, sos_s, normals, noise, scratch, j0, j1,
               o_t, o_rate, o_quad, o_truth, o_amp, o_freq, o_vac, o_lock, o_pos, o_vel,
               o_effort, o_pulled, o_gap):
-    """Advance o_t.shape[0] output samples; y, s, fr, zd, zs are updated in place.
+    """Advance the output samples j0 .. j1 - 1 (rows of the o_ arrays); y, s, fr, zd, zs
+    are updated in place.
 
     fr (3, 2) holds the applied frame rate and its derivative per axis; phi_stage[i] and
     phi_full propagate the filter's error state (W - W_cmd, dW/dt) to stage i and over h.
     prop, y_ref: the Lawson step's propagators and linearisation point; vtab (steps,
-    stages) the direct-drive waveform at the stage times, or empty; scratch from `scratch`.
-    Noise, drawn from the numpy Generator rng at the start of every step in this order:
-    noise = (switches (2,) for readout and drive voltage; the factor G of the Brownian
-    state increment over a step by columns, G^T (r, 12), added after the step as G z for
-    r standard normals z (`thermal_noise`; r = 0 without thermomechanical noise); the two
-    pick-offs' standard deviations (2,); the drive voltage's (1,)).
+    stages) the direct-drive waveform at the stage times of the whole call (samples from
+    0), or empty; scratch from `scratch`. noise = (switches (2,) for readout and drive
+    voltage; the factor G of the Brownian state increment over a step by columns, G^T
+    (r, 12), added after the step as G z for r standard normals z (`thermal_noise`; r = 0
+    without thermomechanical noise); the two pick-offs' standard deviations (2,); the drive
+    voltage's (1,)). normals: the standard normals of these samples' steps, taken
+    `draws_per_step` at a time in that order: z, the two pick-offs' (readout on), the drive
+    voltage's (its noise on).
     """
     h = p[P_H]
     n_sub = int(p[P_NSUB])
@@ -89,7 +98,7 @@ def gyro_loop(y, s, fr, zd, zs, p, c, vbase, vtab, dev, prop, y_ref, phi_stage, 
     src = int(p[P_SRC])
     nodes = prop[0]
     n_st = nodes.shape[0]
-    zero_noise, z, volts, acc, rate, racc, work, y_new = scratch
+    zero_noise, volts, acc, rate, racc, work, y_new = scratch
     on, thermal, ro_std, v_std = noise
     n_th = thermal.shape[0]             # normals per step for the Brownian increment
     for i in range(n_st):
@@ -100,18 +109,22 @@ def gyro_loop(y, s, fr, zd, zs, p, c, vbase, vtab, dev, prop, y_ref, phi_stage, 
     direct = p[P_MODE] == MODE_DIRECT
     two_pi = 2.0 * np.pi
     sph = np.sin(s[S_PHI])
-    step = 0
-    for j in range(o_t.shape[0]):
+    step = j0 * n_sub
+    q = 0                                   # the next of `normals`
+    for j in range(j0, j1):
         for _ in range(n_sub):
-            # This step's noise: the Brownian increment's normals, pick-off and voltage samples.
-            for m in range(n_th):
-                z[m] = rng.standard_normal()
+            # This step's noise: the Brownian increment's normals z = normals[q_z:q_z + n_th],
+            # pick-off and voltage samples.
+            q_z = q
+            q += n_th
             n_d = n_s = n_v = 0.0
             if on[0]:
-                n_d = rng.standard_normal() * ro_std[0]
-                n_s = rng.standard_normal() * ro_std[1]
+                n_d = normals[q] * ro_std[0]
+                n_s = normals[q + 1] * ro_std[1]
+                q += 2
             if on[1]:
-                n_v = rng.standard_normal() * v_std[0]
+                n_v = normals[q] * v_std[0]
+                q += 1
             # Frame rate and drive voltage at the stage times (exact filter update); the
             # NCO phase at the step's end, wrapped to [0, 2 pi), also serves the detectors.
             phi, w = s[S_PHI], s[S_W]
@@ -142,7 +155,7 @@ def gyro_loop(y, s, fr, zd, zs, p, c, vbase, vtab, dev, prop, y_ref, phi_stage, 
                     y_new[k] = y[k]
                 lawson_step(y_new, y_ref, h, prop, dev, zero_noise, volts, acc, rate, racc,
                             work)
-                column_products(thermal, 0, n_th, 12, z, 0, 1.0, y_new, 0, True)   # += G z
+                column_products(thermal, 0, n_th, 12, normals, q_z, 1.0, y_new, 0, True)  # += G z
                 if in_contact(y_new, dev, p[P_CONTACT]) or not _finite(y_new):
                     # Pull-in: a step under the snapping force may carry the body far past
                     # the electrode; hold it where it last was free, at rest.
