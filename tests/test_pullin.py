@@ -14,10 +14,14 @@ import pytest
 import yaml
 from scipy.optimize import brentq
 
+from memsgyro_sim.analysis.equilibrium import NoEquilibrium
+from memsgyro_sim.analysis.modes import modes
 from memsgyro_sim.analysis.pullin import dynamic_pullin, static_pullin
 from memsgyro_sim.model.assembly import DeviceModel
-from memsgyro_sim.model.device import load_device, resolve_device_path
+from memsgyro_sim.model.device import (DeviceError, device_from_dict, device_yaml_text,
+                                       load_device, resolve_device_path)
 from memsgyro_sim.model.dynamics import Dynamics
+from memsgyro_sim.sim.gyro import GyroSimulator
 
 EPS0 = 8.8541878128e-12     # vacuum permittivity [F/m] (CODATA 2018)
 V_TOL, ANGLE_TOL = 0.005, 0.02
@@ -132,3 +136,27 @@ def test_electrodes_tilt_opposite_ways(dyn):
     s_outer = static_pullin(dyn, 'outer').displacement
     s_half = static_pullin(dyn, 'half').displacement
     assert np.sign(s_outer) == -np.sign(s_half)
+
+
+# --- beyond pull-in, the analyses say so ---------------------------------------------------
+
+def test_biases_beyond_pull_in_are_reported_as_pull_in():
+    """midos_gyro's drive electrode folds at the static pull-in voltage (continuation, an
+    independent method): 2 % below it the modes exist; 2 % above, `modes` raises
+    NoEquilibrium instead of linearising about a point that is no equilibrium, and a gyro
+    biased there is a DeviceError naming gyro.drive.dc_bias."""
+    midos = Dynamics(DeviceModel.from_device(load_device('midos_gyro')))
+    v_pi = static_pullin(midos, 'drive_bottom').voltage_v
+    volts = np.zeros(midos.n_sources)
+    k = midos.model.source_index('drive')
+    volts[k] = 0.98 * v_pi
+    found, _ = modes(midos, volts)
+    assert any(m.dominant_dof == 'z' and m.frequency_hz > 0 for m in found)
+    volts[k] = 1.02 * v_pi
+    with pytest.raises(NoEquilibrium, match='beyond pull-in'):
+        modes(midos, volts)
+    data = yaml.safe_load(device_yaml_text('midos_gyro'))
+    data['gyro']['drive']['dc_bias'] = 1.02 * v_pi
+    with pytest.raises(DeviceError, match=r"^gyro\.drive\.dc_bias: .*beyond pull-in.*"
+                                          r"allowed: below pull-in"):
+        GyroSimulator(device_from_dict(data))

@@ -25,7 +25,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import brentq
 
-from memsgyro_sim.analysis.equilibrium import jacobian, state_scales, static_equilibrium
+from memsgyro_sim.analysis.equilibrium import (NoEquilibrium, jacobian, stable_equilibrium,
+                                               state_scales)
 from memsgyro_sim.analysis.modes import modes
 from memsgyro_sim.model.device import Device, DeviceError
 from memsgyro_sim.model.dynamics import Dynamics
@@ -108,7 +109,17 @@ def gyro_response(dyn: Dynamics, drive_bias=None, sense_bias=None) -> GyroRespon
     """Linearise the device's gyro about its operating point (DC biases, no rate)."""
     cfg = gyro_config(dyn.model.device)
     volts = operating_volts(dyn, cfg, drive_bias, sense_bias)
-    x_eq, _ = static_equilibrium(dyn, volts)
+    try:
+        x_eq = stable_equilibrium(dyn, volts)
+    except NoEquilibrium as e:
+        m = dyn.model
+        biased = [(key, src) for key, src in (('gyro.drive.dc_bias', cfg.drive.source),
+                                              ('gyro.sense.dc_bias', cfg.sense.bias_source))
+                  if src is not None and volts[m.source_index(src)] != 0.0]
+        keys = ', '.join(key for key, _ in biased) or 'gyro.drive.dc_bias'
+        names = [n for n, src in m.electrode_sources().items() if src in dict(biased).values()]
+        raise DeviceError(f'{keys}: {e}; allowed: below pull-in (memsgyro pullin '
+                          f"--electrode NAME, NAME one of {names})") from None
     y_eq = np.r_[x_eq, np.zeros(6)]
     J = jacobian(dyn, y_eq, volts)
     k_src = dyn.model.source_index(cfg.drive.source)

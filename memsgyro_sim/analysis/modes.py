@@ -6,7 +6,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from memsgyro_sim.analysis.equilibrium import jacobian, static_equilibrium
+from memsgyro_sim.analysis.equilibrium import jacobian, stable_equilibrium
 from memsgyro_sim.model.assembly import DOF_NAMES
 from memsgyro_sim.model.dynamics import Dynamics
 
@@ -33,9 +33,10 @@ def modes(dyn: Dynamics, volts=None, w_frame=ZERO3, a_frame=ZERO3) -> tuple[list
     frequency |Im lambda| / 2 pi (for damped modes the damped natural frequency
     omega_n sqrt(1 - zeta^2)), damping ratio -Re lambda / |lambda| and Q = 1 / (2 zeta).
     The dominant DOF is the one holding the largest share of the mode's kinetic energy
-    (M_ii |v_i|^2 with the rest mass matrix). Returns the modes and the equilibrium.
+    (M_ii |v_i|^2 with the rest mass matrix). Returns the modes and the equilibrium;
+    NoEquilibrium (`stable_equilibrium`) beyond pull-in.
     """
-    x_eq, _ = static_equilibrium(dyn, volts, a_frame, w_frame)
+    x_eq = stable_equilibrium(dyn, volts, a_frame, w_frame)
     y0 = np.r_[x_eq, np.zeros(6)]
     lam, vec = np.linalg.eig(jacobian(dyn, y0, volts, a_frame, w_frame))
     M = np.diag(dyn.model.mass_matrix)

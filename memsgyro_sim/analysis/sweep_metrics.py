@@ -145,33 +145,20 @@ def evaluate(device, names: list[str], options: EvalOptions, seed: int) -> dict[
 # --- linearised model ------------------------------------------------------------------
 
 def _operating_point(device):
-    """(Dynamics, DC volts, equilibrium state) at the gyro's DC biases, checked.
-
-    No equilibrium found is 'no_convergence'; the equilibrium counts as pulled in when
-    the body touches an electrode there or it is unstable (an eigenvalue with
-    Re lambda > 1e-6 |lambda|: a statically unstable equilibrium has a positive real
-    eigenvalue, Lyapunov's indirect method). Without a gyro section the biases are zero.
-    """
-    from memsgyro_sim.analysis.equilibrium import jacobian, static_equilibrium
+    """(Dynamics, DC volts, equilibrium state) at the gyro's DC biases, checked by
+    `stable_equilibrium`: none found is 'no_convergence', one that touches an electrode or
+    is unstable 'pull_in'. Without a gyro section the biases are zero."""
+    from memsgyro_sim.analysis.equilibrium import NoEquilibrium, stable_equilibrium
     from memsgyro_sim.analysis.gyro_response import operating_volts
     from memsgyro_sim.model.assembly import DeviceModel
     from memsgyro_sim.model.dynamics import Dynamics
     dyn = Dynamics(DeviceModel.from_device(device))
     volts = (np.zeros(dyn.n_sources) if device.gyro is None
              else operating_volts(dyn, device.gyro))
-    x_eq, residual = static_equilibrium(dyn, volts)
-    y_eq = np.r_[x_eq, np.zeros(6)]
-    if residual > 1e-9:
-        raise PointFailure('no_convergence', f'no static equilibrium found at the DC biases '
-                           f'{volts.tolist()} V (relative residual {residual:.3g}; beyond '
-                           f'pull-in?)')
-    if dyn.in_contact(y_eq):
-        raise PointFailure('pull_in', f'the equilibrium touches an electrode (gap fraction '
-                           f'{dyn.min_gap_fraction(y_eq):.3g})')
-    lam = np.linalg.eigvals(jacobian(dyn, y_eq, volts))
-    if np.any(lam.real > 1e-6 * np.abs(lam)):
-        raise PointFailure('pull_in', f'the equilibrium at the DC biases {volts.tolist()} V '
-                           f'is unstable (eigenvalue {lam[np.argmax(lam.real)]:.4g} 1/s)')
+    try:
+        y_eq = np.r_[stable_equilibrium(dyn, volts), np.zeros(6)]
+    except NoEquilibrium as e:
+        raise PointFailure(e.reason, str(e)) from None
     return dyn, volts, y_eq
 
 
