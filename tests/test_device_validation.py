@@ -270,6 +270,11 @@ def test_extent_low_above_high(write):
     assert 'needs low < high' in problem(path, 'electrodes.0.extent.x')
 
 
+def test_output_bandwidth_must_be_below_the_output_nyquist_frequency(write):
+    path = write(mutated('midos_gyro', gyro__sense__bandwidth=600.0))
+    assert 'allowed: (0, output_rate / 2 = 500) Hz' in problem(path, 'gyro.sense.bandwidth')
+
+
 def test_unknown_face(write):
     path = write(mutated('midos_gyro', electrodes__0__face='front'))
     assert "Input should be 'bottom', 'top', 'x-', 'x+', 'y-' or 'y+' (got 'front')" in problem(

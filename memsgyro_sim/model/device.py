@@ -19,7 +19,7 @@ from pydantic import BaseModel, Field, StrictBool, StrictInt, ValidationError
 from pydantic import field_validator, model_validator
 
 from memsgyro_sim.model.gyro_config import GyroConfig
-from memsgyro_sim.model.schema_types import Real, StrictModel, Vec3, unit
+from memsgyro_sim.model.schema_types import KeyPathError, Real, StrictModel, Vec3, unit
 
 Interval = Annotated[tuple[Real, Real], Field(description='[low, high]',
                                               json_schema_extra={'unit': 'm'})]
@@ -36,14 +36,6 @@ AXES = {'x': 0, 'y': 1, 'z': 2}
 
 class DeviceError(ValueError):
     """A device file that cannot be used; the message names file, key path and allowed range."""
-
-
-class KeyPathError(ValueError):
-    """Problems a model validator found, each as (key path below that model, message)."""
-
-    def __init__(self, problems: list[tuple[tuple, str]]):
-        super().__init__('; '.join(f"{'.'.join(map(str, loc))}: {msg}" for loc, msg in problems))
-        self.problems = problems
 
 
 

@@ -11,7 +11,7 @@ from typing import Literal, Optional
 
 from pydantic import Field, StrictBool, StrictInt, model_validator
 
-from memsgyro_sim.model.schema_types import Real, StrictModel, unit
+from memsgyro_sim.model.schema_types import KeyPathError, Real, StrictModel, unit
 
 DOF_NAMES = ('theta1', 'theta2', 'theta3', 'x', 'y', 'z')
 Dof = Literal['theta1', 'theta2', 'theta3', 'x', 'y', 'z']
@@ -89,6 +89,14 @@ class SenseConfig(StrictModel):
                                     description='order of the output low-pass')
     output_rate: Real = Field(1000.0, gt=0, le=1e5, json_schema_extra=unit('Hz'),
                               description='rate of output samples')
+
+    @model_validator(mode='after')
+    def _below_nyquist(self):
+        if self.bandwidth >= self.output_rate / 2:
+            raise KeyPathError([(('bandwidth',), f'{self.bandwidth:g} Hz is not below the '
+                                 f'output Nyquist frequency; allowed: (0, output_rate / 2 = '
+                                 f'{self.output_rate / 2:g}) Hz')])
+        return self
 
 
 class NoiseConfig(StrictModel):

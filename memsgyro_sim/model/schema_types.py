@@ -17,6 +17,14 @@ def unit(unit_text: str, **extra) -> dict:
     return {'unit': unit_text, **extra}
 
 
+class KeyPathError(ValueError):
+    """Problems a model validator found, each as (key path below that model, message)."""
+
+    def __init__(self, problems: list[tuple[tuple, str]]):
+        super().__init__('; '.join(f"{'.'.join(map(str, loc))}: {msg}" for loc, msg in problems))
+        self.problems = problems
+
+
 class StrictModel(BaseModel):
     """Unknown keys, NaN and infinity are errors; loaded objects are immutable."""
 
