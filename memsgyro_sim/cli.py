@@ -141,14 +141,19 @@ def cmd_modes(args) -> int:
     w = np.zeros(3) if args.frame_rate is None else np.asarray(args.frame_rate, float)
     found, _ = modes(dyn, volts, w, np.zeros(3))
     keys = ('frequency_hz', 'damping_ratio', 'q', 'dominant_dof')
-    result = {'device': dev.name, 'modes': [{k: m.to_dict()[k] for k in keys} for m in found]}
+    result = {'device': dev.name,
+              'volts': {n: float(v) for n, v in zip(model.source_names, volts)},
+              'modes': [{k: m.to_dict()[k] for k in keys} for m in found]}
     if args.json:
         print_json(result)
     else:
+        at = (', '.join(f'{n} {v:g} V' for n, v in result['volts'].items() if v)
+              or 'no voltage (--voltage SOURCE=V for DC biases; the gyro\'s are in its '
+                 'device file, gyro.drive.dc_bias)')
         print_table(('mode', 'frequency_hz', 'damping_ratio', 'q', 'dominant_dof'),
                     [(i + 1, m['frequency_hz'], m['damping_ratio'], m['q'], m['dominant_dof'])
                      for i, m in enumerate(result['modes'])],
-                    title=f'modes of {dev.name}')
+                    title=f'modes of {dev.name} at {at}')
     return 0
 
 
@@ -255,7 +260,8 @@ def _writer(out: str) -> Callable:
     suffix = Path(out).suffix.lower()
     if suffix not in TIMESERIES_WRITERS:
         raise UsageError(f'--out {out}: unknown file type {suffix or "(no suffix)"!r}; '
-                         f'supported: {", ".join(sorted(TIMESERIES_WRITERS))}')
+                         f'supported: {", ".join(sorted(TIMESERIES_WRITERS))} (the 12 states) '
+                         f'and .mcap (a gyro run with its electronics)')
     return TIMESERIES_WRITERS[suffix]
 
 
@@ -265,7 +271,7 @@ def cmd_simulate(args) -> int:
     import numpy as np
 
     from memsgyro_sim.sim.inputs import Inputs
-    from memsgyro_sim.sim.integrator import LawsonRK4
+    from memsgyro_sim.sim.integrator import LawsonRK4, PullIn
     from memsgyro_sim.sim.waveforms import parse_waveform
     writer = _writer(args.out)
     if not (args.duration > 0 and math.isfinite(args.duration)):
@@ -288,17 +294,26 @@ def cmd_simulate(args) -> int:
         dt = 1.0 / (60.0 * fn[fn > 0].min())
     else:
         dt = args.dt
-    traj = LawsonRK4(dyn, dt).run(inputs, args.duration, sample_every=args.sample_every)
+    try:
+        traj, pulled = LawsonRK4(dyn, dt).run(inputs, args.duration,
+                                              sample_every=args.sample_every), None
+    except PullIn as e:                  # the run up to contact is a result: write it
+        traj, pulled = e.trajectory, e
     out = Path(args.out)
     writer(out, traj.t, traj.y)
     names = _header()[1:]
     peak = np.abs(traj.y).max(axis=0)
     summary = {'device': dev.name, 'out': str(out), 'samples': int(len(traj.t)),
                'duration_s': float(traj.t[-1] - traj.t[0]), 'dt_s': float(dt),
+               'pulled_in': pulled is not None,
+               'pull_in_t_s': None if pulled is None else pulled.t,
                'max_abs': {n: float(v) for n, v in zip(names, peak)}}
     if args.json:
         print_json(summary)
     else:
+        if pulled is not None:
+            print(f'{pulled}; the run up to the contact is written, its last sample the '
+                  'state at contact')
         print(f'{dev.name}: {summary["samples"]} samples over {summary["duration_s"]:.6g} s '
               f'(dt = {dt:.6g} s) written to {out}')
         units = list(STATE_UNITS) + [f'{u}/s' for u in STATE_UNITS]
@@ -382,7 +397,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest='command', metavar='COMMAND', required=True)
 
     def add(name, func, help_text, device_default=DEFAULT_DEVICE, json_flag=True):
-        s = sub.add_parser(name, help=help_text, description=help_text)
+        s = sub.add_parser(name, help=help_text, description=help_text.replace('%%', '%'))
         s.set_defaults(func=func)
         if device_default is not None:
             s.add_argument('--device', default=device_default,

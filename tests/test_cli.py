@@ -13,6 +13,9 @@ import numpy as np
 import pytest
 
 from memsgyro_sim.cli import TIMESERIES_WRITERS, main, print_table
+from memsgyro_sim.model.assembly import DeviceModel
+from memsgyro_sim.model.device import load_device
+from memsgyro_sim.model.dynamics import Dynamics
 
 STATES = ['theta1', 'theta2', 'theta3', 'x', 'y', 'z']
 HEADER = ['t'] + STATES + [s + '_dot' for s in STATES]
@@ -160,6 +163,20 @@ def test_simulate_npz_and_csv(capsys, tmp_path):
     assert table.shape == (n, 13)
     np.testing.assert_array_equal(table[:, 0], d['t'])
     np.testing.assert_array_equal(table[:, 1:], d['y'])    # same run, exact text
+
+
+def test_simulate_writes_the_run_up_to_pull_in(capsys, tmp_path):
+    """30 V on midos_gyro's drive electrode is past its static pull-in (18.7 V): the states
+    up to the contact are written, the last one touching, and the summary says so."""
+    summary = run_json(capsys, 'simulate', '--duration', '5e-3', '--voltage', 'drive=30',
+                       '--out', str(tmp_path / 'p.npz'))
+    d = np.load(tmp_path / 'p.npz')
+    assert summary['pulled_in'] and summary['samples'] == len(d['t']) > 2
+    assert d['t'][-1] == summary['pull_in_t_s'] < 5e-3
+    dyn = Dynamics(DeviceModel.from_device(load_device('midos_gyro')))
+    contact = dyn.model.device.contact_gap_fraction
+    gaps = [dyn.min_gap_fraction(y) for y in d['y']]
+    assert gaps[-1] < contact and min(gaps[:-1]) >= contact
 
 
 def test_writers_are_a_suffix_table():

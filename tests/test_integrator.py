@@ -105,11 +105,11 @@ def test_step_lands_on_a_step_edge(gyro):
     traj = LawsonRK4(gyro, dt).run(true, DURATION)
     assert np.abs(traj.t - t_step).min() < 1e-9 * dt
     assert np.diff(traj.t).max() < dt * (1 + 1e-9)
-    landed = errors(traj, reference_solution(gyro, true, traj.t))['z']
+    landed = errors(traj, reference_solution(gyro, true, traj.t), ('z',))['z']
     # The same input with its edge hidden from the stepper (not from the reference).
     hidden = Inputs(gyro.model.source_names, {'drive': HiddenStep(0.0, 5.0, t_step)})
     blind = LawsonRK4(gyro, dt).run(hidden, DURATION)
-    missed = errors(blind, reference_solution(gyro, true, blind.t))['z']
+    missed = errors(blind, reference_solution(gyro, true, blind.t), ('z',))['z']
     print(f'z error: edge landed {landed:.2e}, edge missed {missed:.2e}')
     assert landed < TOL_24['z']
     assert missed > 1e-3                         # what landing buys: O(1) -> 4th order

@@ -42,12 +42,14 @@ from memsgyro_sim.sim.spectral import Spectrum
 
 
 class PullIn(RuntimeError):
-    """The body touched an electrode (gap below contact_gap_fraction of nominal)."""
+    """The body touched an electrode (gap below contact_gap_fraction of nominal); the
+    samples up to it, the state at contact last, in `trajectory` where the run kept them."""
 
-    def __init__(self, t: float, y: np.ndarray, gap_fraction: float):
+    def __init__(self, t: float, y: np.ndarray, gap_fraction: float, trajectory=None):
         super().__init__(f'pull-in at t = {t:.6g} s: an electrode gap closed to '
                          f'{gap_fraction:.3g} of nominal')
         self.t, self.y, self.gap_fraction = t, y, gap_fraction
+        self.trajectory = trajectory
 
 
 @dataclass
@@ -409,13 +411,17 @@ class LawsonRK4:
                 states, hit = self.steps(y, h, volts, acc, rate, racc,
                                          stop_on_contact=stop_on_contact)
                 times = start + h * np.arange(1, n + 1)
-                if hit >= 0:
-                    raise PullIn(float(times[hit]), states[hit],
-                                 self.dyn.min_gap_fraction(states[hit]))
-                if not np.all(np.isfinite(states[-1])):
-                    raise FloatingPointError(f'state became non-finite before t = {b:.6g} s')
                 idx = np.arange(count + 1, count + n + 1)
                 keep = idx % sample_every == 0
+                if hit >= 0:
+                    keep[hit:] = False
+                    keep[hit] = True                   # the samples before, and the contact
+                    raise PullIn(float(times[hit]), states[hit],
+                                 self.dyn.min_gap_fraction(states[hit]),
+                                 Trajectory(np.concatenate(ts + [times[keep]]),
+                                            np.concatenate(ys + [states[keep]])))
+                if not np.all(np.isfinite(states[-1])):
+                    raise FloatingPointError(f'state became non-finite before t = {b:.6g} s')
                 ts.append(times[keep])
                 ys.append(states[keep])
                 count += n
