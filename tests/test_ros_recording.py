@@ -334,6 +334,29 @@ def _imu_count(path):
             return 0
 
 
+def test_a_signal_during_start_up_stops_cleanly_and_finishes_the_file(tmp_path, monkeypatch,
+                                                                     capsys):
+    """rclpy's SIGINT/SIGTERM handler shuts the context down; arriving while the node is
+    being built (here: just after its recording opened), the node's next rcl call fails.
+    The run ends with status 0, one line on stderr, and a finished MCAP file."""
+    import rclpy
+    from memsgyro_sim.ros import gyro_node
+    path = tmp_path / 'start.mcap'
+    opened = GyroNode._open_recording
+
+    def open_then_signal(self, *args):
+        recording = opened(self, *args)
+        rclpy.shutdown()                              # what the signal handler does
+        return recording
+
+    monkeypatch.setattr(GyroNode, '_open_recording', open_then_signal)
+    assert gyro_node.main(['--ros-args', '-p', 'time_mode:=fast', '-p', f'record:={path}']) == 0
+    assert 'stopped during start-up' in capsys.readouterr().err
+    with open(path, 'rb') as f:
+        assert make_reader(f).get_summary() is not None          # footer and summary written
+    assert read_metadata(path)['memsgyro_sim']['source'] == 'gyro_node'
+
+
 def test_sigint_and_sigterm_finish_the_file_sigkill_leaves_a_readable_one(tmp_path):
     runs = {sig: (tmp_path / f'{sig.name}.mcap') for sig in (signal.SIGINT, signal.SIGTERM,
                                                              signal.SIGKILL)}

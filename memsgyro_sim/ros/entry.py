@@ -4,7 +4,9 @@ In Jazzy both SIGINT and SIGTERM make rclpy raise ``ExternalShutdownException`` 
 ``KeyboardInterrupt``) out of the spin; either ends the run normally, and the node's
 ``close()`` (if it has one: the gyro finishes its MCAP file there) runs in ``finally``; an
 error a callback raises because the context shut down under it is part of that ending.
-A ``ParameterError`` while building the node is one line on stderr and exit status 2.
+A ``ParameterError`` while building the node is one line on stderr and exit status 2; a
+signal while building it ends the run there (exit status 0), the node having finished
+whatever it had opened.
 """
 
 import sys
@@ -36,7 +38,13 @@ def run_node(name: str, make_node: Callable[[], Node], run: Callable[[Node], Non
         rclpy.try_shutdown()
         return 2
     except BaseException:
+        # A signal during start-up shuts the context down; the node's next rcl call then
+        # fails (RCLError: the context is invalid). That is a stop, not an error.
+        stopped = not rclpy.ok()
         rclpy.try_shutdown()
+        if stopped:
+            print(f'{name}: stopped during start-up', file=sys.stderr, flush=True)
+            return 0
         raise
     try:
         run(node)

@@ -103,7 +103,8 @@ class GyroNode(Node):
         self._run: Optional[GyroRun] = None
         try:
             self._setup()
-        except ParameterError:
+        except BaseException:
+            self.close()            # a recording opened before the failure is finished
             self.destroy_node()
             raise
 
