@@ -381,6 +381,7 @@ def test_voltage_past_pull_in_gives_a_diagnostic_and_finite_outputs(ctx):
     probe.subscribe('imu/data_raw', Imu)
     probe.subscribe('/diagnostics', DiagnosticArray)
     probe.clock(T0)
+    probe.clock(T0 + 3 * MS)                       # three samples before the fault
     probe.send('drive/voltage', Float64(data=25.0))
     probe.clock(T0 + 10 * MS)
     assert node.run.pulled_in
@@ -388,6 +389,10 @@ def test_voltage_past_pull_in_gives_a_diagnostic_and_finite_outputs(ctx):
     probe.clock(T0 + 20 * MS)
     imu = probe.wait_for('imu/data_raw', 20)
     assert all(math.isfinite(m.angular_velocity.x) for m in imu), 'outputs keep coming'
+    # ... and once pulled in, the sensitive axis is as unmeasured as the other two.
+    variance = [m.angular_velocity_covariance[0] for m in imu]
+    assert variance[:3] == [node.run.sim.rate_variance] * 3
+    assert variance[-1] == node.run.sim.max_frame_rate ** 2
     pull, values = status(node.publish_diagnostics(), 'pull-in')
     assert pull.level == DiagnosticStatus.ERROR and 'contact' in pull.message
     assert values['pulled in'] == 'True' and values['pull-in events'] == '1'

@@ -15,7 +15,9 @@ Covariance convention on ``imu/data_raw`` (REP 145, sensor_msgs/Imu comments):
   0.0 with a diagonal variance of ``unmeasured_variance`` (the node uses the square of the
   largest frame rate it accepts, ``max_frame_rate``), so a filter that honours covariances
   gives them no weight, and they never read as an exact zero rate with zero variance.
-  Off-diagonal terms are 0 (the channels are independent).
+  Off-diagonal terms are 0 (the channels are independent). Once the proof mass has pulled
+  in, the sensitive axis measures nothing either: from that sample on it carries
+  ``unmeasured_variance`` too (the fault itself is on ``/diagnostics``).
 
 ``rate`` and ``quadrature`` (Vector3Stamped, no covariance field) carry NaN on the two
 unmeasured axes for the same reason: a NaN says "not measured", a 0.0 would say "no rotation".
@@ -134,6 +136,7 @@ class OutputMessages:
         self.rate_axis = int(rate_axis)
         self.dof_names = list(dof_names)
         cov = np.diag([float(unmeasured_variance)] * 3)
+        self._dead_covariance = cov.ravel().tolist()             # after pull-in
         cov[self.rate_axis, self.rate_axis] = float(rate_variance)
         self._angular_covariance = cov.ravel().tolist()
         self._unreported = [-1.0] + [0.0] * 8
@@ -143,12 +146,13 @@ class OutputMessages:
         msg.header.frame_id = self.frame_id
         return msg
 
-    def imu(self, stamp: Time, rate: float) -> Imu:
+    def imu(self, stamp: Time, rate: float, pulled_in: bool = False) -> Imu:
         msg = self._stamped(Imu(), stamp)
         w = [0.0, 0.0, 0.0]
         w[self.rate_axis] = float(rate)
         msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z = w
-        msg.angular_velocity_covariance = self._angular_covariance
+        msg.angular_velocity_covariance = (self._dead_covariance if pulled_in
+                                           else self._angular_covariance)
         msg.orientation_covariance = self._unreported
         msg.linear_acceleration_covariance = self._unreported
         return msg
@@ -195,7 +199,7 @@ class OutputMessages:
             drive.velocity = _UNUSED
             drive.effort = _UNUSED
             yield t_ns, [
-                ('imu/data_raw', self.imu(stamp, samples.rate[i])),
+                ('imu/data_raw', self.imu(stamp, samples.rate[i], samples.pulled_in[i])),
                 ('rate', self._vector(stamp, _one_axis(samples.rate[i], self.rate_axis))),
                 ('quadrature', self._vector(
                     stamp, _one_axis(samples.quadrature[i], self.rate_axis))),
