@@ -76,7 +76,7 @@ gyro:
   sense:
     dof: y
     bias_source: sense_bias
-    dc_bias: 0.0               # V (the side electrodes tune the sense mode down; see `memsgyro modes`)
+    dc_bias: 0.0               # V (the side electrodes tune the sense mode down; see `memsgyro modes --voltage sense_bias=V`)
     pickoff:
       kind: optical            # the MIDOS readout of the seed paper
       displacement_noise: 1.0e-13   # m/sqrt(Hz), assumed shot-noise floor
