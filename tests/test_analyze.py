@@ -526,3 +526,49 @@ def test_topic_and_axis_choice(tmp_path, capsys):
                                   imu3[0].xyz[:, 1])
     code, out, err = run_cli(capsys, tmp_path / 'missing.mcap')
     assert code == 2 and 'no such' in err
+
+
+# --------------------------------------------------------------------------- short or odd records
+
+def test_a_short_record_gives_a_report_that_says_why_the_terms_are_missing(tmp_path, capsys):
+    """0.64 s at 100 Hz: the taus go up to a tenth of the record, 0.06 s. Above 0.035 s
+    (where an output filter's hump would end) that is too few taus for a slope line: the
+    terms are n/a with that reason. The CLI still reports the bias, and a Kalibr file,
+    which needs N, is refused after the report, not instead of it."""
+    n = 64
+    y = 1e-3 + white_rate(np.random.default_rng(2), n, FS, N1S)
+    path = write_ours(tmp_path / 'short.mcap',
+                      [Stream('/imu/data_raw', 'imu', stamps(n, FS), on_axis(y), node_cov(1.0)),
+                       Stream('/truth/angular_velocity', 'vec', stamps(n, FS),
+                              on_axis(np.zeros(n), fill=NAN))])
+    terms = A.fit_noise_terms(A.overlapping_adev(y, FS), min_tau_s=0.035)
+    assert terms.arw_rad_s_rthz is None and 'record too short' in terms.arw_reason
+    assert terms.rate_random_walk_reason == terms.arw_reason
+    code, out, err = run_cli(capsys, path, '--json')
+    report = json.loads(out)
+    assert code == 0 and report['bias_rad_s'] == pytest.approx(np.mean(y[32:]), rel=1e-9)
+    assert any('ARW not identified' in note for note in report['notes'])
+    code, out, err = run_cli(capsys, path, '--kalibr', tmp_path / 'imu.yaml')
+    assert code == 2 and 'bias b' in out and 'imu.yaml not written' in err
+    assert not (tmp_path / 'imu.yaml').exists()
+
+
+def test_a_constant_axis_is_not_a_measured_one(tmp_path, capsys):
+    n = 256
+    y = white_rate(np.random.default_rng(3), n, FS, N1S)
+    path = write_ours(tmp_path / 'node.mcap', [Stream('/imu/data_raw', 'imu', stamps(n, FS),
+                                                      on_axis(y), node_cov(1e-6))])
+    code, out, err = run_cli(capsys, path, '--axis', 'y')
+    assert code == 2 and out == '' and 'constant on that axis' in err
+    with pytest.raises(ValueError, match='constant'):
+        A.overlapping_adev(np.zeros(5000), 1000.0)
+
+
+def test_unwritable_outputs_are_refused_before_any_work(tmp_path, capsys):
+    run = tmp_path / 'not_read.mcap'           # never opened: the paths are checked first
+    (tmp_path / 'afile').write_text('')
+    for option, value, words in (('--plot', tmp_path / 'afile', 'not a directory'),
+                                 ('--kalibr', tmp_path / 'no' / 'imu.yaml', 'no directory'),
+                                 ('--kalibr', tmp_path, 'is a directory')):
+        code, out, err = run_cli(capsys, run, option, value)
+        assert code == 2 and out == '' and words in err and 'Traceback' not in err

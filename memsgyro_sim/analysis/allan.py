@@ -342,6 +342,9 @@ def overlapping_adev(rate: np.ndarray, sample_rate_hz: float, taus=None, *,
         raise ValueError('need at least 32 samples, got %d' % x.size)
     if not np.all(np.isfinite(x)):
         raise ValueError('rate contains NaN/inf; gaps are not supported (resample first)')
+    if np.ptp(x) == 0.0:
+        raise ValueError('rate is constant (%g rad/s): its Allan deviation is zero at every '
+                         'tau, no noise to read' % x[0])
     fs = float(sample_rate_hz)
     if not (np.isfinite(fs) and fs > 0):
         raise ValueError('sample_rate_hz must be finite and > 0, got %r' % sample_rate_hz)
@@ -587,7 +590,11 @@ def fit_noise_terms(result: AllanResult, min_tau_s: Optional[float] = None,
     if max_tau_s is not None:
         keep &= result.taus_s <= max_tau_s
     if np.count_nonzero(keep) < MIN_LINE_POINTS:
-        raise ValueError('fewer than %d taus in the requested range' % MIN_LINE_POINTS)
+        why = ('record too short: %d tau(s) in the range used, %d needed for a slope line '
+               '(taus go up to a tenth of the record)' % (np.count_nonzero(keep),
+                                                          MIN_LINE_POINTS))
+        return NoiseTerms(ci_level=result.ci_level, arw_reason=why,
+                          bias_instability_reason=why, rate_random_walk_reason=why)
     taus = result.taus_s[keep]
     ad = result.adev_rad_s[keep]
     lo = result.adev_low_rad_s[keep]

@@ -210,6 +210,9 @@ def _choose_axis(type_name: str, values: np.ndarray, covariance: Optional[np.nda
         i = AXES.index(axis)
         if not np.all(np.isfinite(values[:, i])):
             raise RecordedRunError(f'--axis {axis}: {topic} has non-finite samples on that axis')
+        if i not in _varying(values):
+            raise RecordedRunError(f'--axis {axis}: {topic} is constant on that axis '
+                                   f'({values[0, i]:g} rad/s throughout): not a measured axis')
         return i, 'given (--axis)'
     candidates = [0, 1, 2]
     how = []

@@ -25,7 +25,8 @@ import numpy as np
 import yaml
 
 from memsgyro_sim.analysis.allan import (AllanResult, NoiseTerms, fit_noise_terms, fmt_value,
-                                         mdr, overlapping_adev, rad_s_to_deg_h)
+                                         mdr, overlapping_adev, rad_s_to_deg_h,
+                                         rrw_rad_s2_rthz_to_deg_h_rth)
 from memsgyro_sim.analysis.recorded_run import IMU_TYPE, RecordedRun
 from memsgyro_sim.analysis.step_calibration import (Plateau, StepCalibration, fit_steps,
                                                     settled_plateaus)
@@ -196,6 +197,9 @@ class RunAnalysis:
         def deg_h(x):
             return None if x is None else rad_s_to_deg_h(x)
 
+        def rrw_deg(x):
+            return None if x is None else rrw_rad_s2_rthz_to_deg_h_rth(x)
+
         def pm(sigma):
             return '' if sigma is None else f'+- {f(sigma)}'
 
@@ -224,7 +228,10 @@ class RunAnalysis:
             ('rate random walk K', f(t.rate_random_walk_rad_s2_rthz),
              ci(t.rate_random_walk_low_rad_s2_rthz, t.rate_random_walk_high_rad_s2_rthz,
                 t.rate_random_walk_upper_bound_rad_s2_rthz), '', 'rad/s^2/sqrt(Hz)'),
-            ('rate random walk K', f(t.rate_random_walk_deg_h_rth), '', '', 'deg/h/sqrt(h)'),
+            ('rate random walk K', f(t.rate_random_walk_deg_h_rth),
+             ci(rrw_deg(t.rate_random_walk_low_rad_s2_rthz),
+                rrw_deg(t.rate_random_walk_high_rad_s2_rthz),
+                rrw_deg(t.rate_random_walk_upper_bound_rad_s2_rthz)), '', 'deg/h/sqrt(h)'),
             ('bias b (zero-rate output)', f(self.bias_rad_s),
              pm(None if cal is None else cal.bias_sigma_rad_s), '', 'rad/s'),
             ('bias b (zero-rate output)', f(deg_h(self.bias_rad_s)),
@@ -259,16 +266,18 @@ class RunAnalysis:
         }
 
 
-def _allan_stretch(run: RecordedRun, plateaus: List[Plateau]) -> Tuple[Tuple[int, int], str]:
+def _allan_stretch(run: RecordedRun, plateaus: List[Plateau],
+                   why_none: str) -> Tuple[Tuple[int, int], str]:
     """([start, stop) of the samples for the Allan deviation, what they are).
 
     With truth plateaus: the longest gap-free part of one settled plateau (a rate step inside
-    the record would dominate the Allan deviation); else the longest gap-free stretch.
+    the record would dominate the Allan deviation); else the longest gap-free stretch, and
+    `why_none` says why there is no plateau.
     """
     if not plateaus:
         where = 'the longest gap-free stretch'
         if run.truth_t_s is not None:
-            where += ' (the truth is never constant: the rate signal is included)'
+            where += f' ({why_none}: any rate steps in it are included)'
         return run.sampling.segment, where
     pieces = [(max(p.start_index, a), min(p.stop_index, b))
               for p in plateaus for a, b in run.sampling.segments]
@@ -312,7 +321,7 @@ def analyze_run(run: RecordedRun, bandwidth_hz: float = DEFAULT_BANDWIDTH_HZ,
     if run.truth_t_s is not None:
         plateaus, reason = settled_plateaus(run.t_s, run.rate_rad_s, run.truth_t_s,
                                             run.truth_rad_s, settle_s)
-    (a, b), where = _allan_stretch(run, plateaus)
+    (a, b), where = _allan_stretch(run, plateaus, reason)
     result = overlapping_adev(run.rate_rad_s[a:b], run.sampling.sample_rate_hz)
     min_tau = filter_min_tau(result)
     terms = fit_noise_terms(result, min_tau_s=min_tau)

@@ -134,7 +134,10 @@ def settled_plateaus(t_s: np.ndarray, rate_rad_s: np.ndarray, truth_t_s: np.ndar
                            truth_rad_s=float(np.mean(w[a:run.stop])),
                            mean_output_rad_s=float(np.mean(y[a:run.stop]))))
     if not out:
-        return [], 'no constant-truth plateau with >= %d settled samples' % MIN_SETTLED_SAMPLES
+        after = ('' if settle_s is None else
+                 ' after the settle time of %g s (--settle)' % settle_s)
+        return [], ('no constant-truth plateau with >= %d settled samples%s'
+                    % (MIN_SETTLED_SAMPLES, after))
     return out, None
 
 
