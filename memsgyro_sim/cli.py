@@ -29,6 +29,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 from pathlib import Path
 from typing import Callable, Optional, Sequence, TextIO
@@ -43,6 +44,32 @@ STATE_UNITS = ('rad', 'rad', 'rad', 'm', 'm', 'm')
 
 class UsageError(ValueError):
     """Bad command-line input found after parsing (e.g. NAME=VALUE without '=')."""
+
+
+def _output_file(path: str, option: str) -> Path:
+    """`path` as a file this command can write, checked before any work is done."""
+    out = Path(path)
+    if out.is_dir():
+        raise UsageError(f'{option} {path}: is a directory')
+    if not out.parent.is_dir():
+        raise UsageError(f'{option} {path}: no directory {str(out.parent)!r}')
+    if not os.access(out.parent, os.W_OK):
+        raise UsageError(f'{option} {path}: directory {str(out.parent)!r} is not writable')
+    return out
+
+
+def _output_dir(path: str, option: str) -> Path:
+    """`path` as a directory this command can write into (made if missing), checked first."""
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f'{option} {path}: exists and is not a directory')
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise UsageError(f'{option} {path}: cannot make the directory ({e.strerror})') from None
+    if not os.access(out, os.W_OK):
+        raise UsageError(f'{option} {path}: directory is not writable')
+    return out
 
 
 # --- output helpers -------------------------------------------------------------------------
@@ -184,6 +211,10 @@ def cmd_mdr(args) -> int:
     from memsgyro_sim.model.device import load_device
     if not (args.bandwidth > 0 and math.isfinite(args.bandwidth)):
         raise UsageError(f'--bandwidth must be a finite number > 0 Hz, got {args.bandwidth}')
+    if args.sense_bias is not None and not math.isfinite(args.sense_bias):
+        raise UsageError(f'--sense-bias must be a finite number of volts, got {args.sense_bias}')
+    if args.plot:
+        _output_file(args.plot, '--plot')
     if args.sweep:
         return _mdr_sweep(args)
     if args.plot or args.span or args.points:
@@ -274,6 +305,7 @@ def cmd_simulate(args) -> int:
     from memsgyro_sim.sim.integrator import LawsonRK4, PullIn
     from memsgyro_sim.sim.waveforms import parse_waveform
     writer = _writer(args.out)
+    _output_file(args.out, '--out')
     if not (args.duration > 0 and math.isfinite(args.duration)):
         raise UsageError(f'--duration must be a positive number of seconds, got {args.duration}')
     if args.dt is not None and not (args.dt > 0 and math.isfinite(args.dt)):
@@ -297,7 +329,7 @@ def cmd_simulate(args) -> int:
     try:
         traj, pulled = LawsonRK4(dyn, dt).run(inputs, args.duration,
                                               sample_every=args.sample_every), None
-    except PullIn as e:                  # the run up to contact is a result: write it
+    except PullIn as e:      # the run up to the contact is written; the status says it failed
         traj, pulled = e.trajectory, e
     out = Path(args.out)
     writer(out, traj.t, traj.y)
@@ -319,7 +351,7 @@ def cmd_simulate(args) -> int:
         units = list(STATE_UNITS) + [f'{u}/s' for u in STATE_UNITS]
         print_table(('state', 'max_abs', 'unit'),
                     [(n, float(v), u) for n, v, u in zip(names, peak, units)])
-    return 0
+    return 0 if pulled is None else 1        # as the .mcap run: written, but pulled in
 
 
 def _decay_table(result) -> None:
@@ -348,15 +380,22 @@ def cmd_analyze(args) -> int:
 
     from memsgyro_sim.analysis.recorded_run import load_recorded_run
     from memsgyro_sim.analysis.run_analysis import analyze_run
+    kalibr_out = _output_file(args.kalibr, '--kalibr') if args.kalibr else None
+    plot_dir = _output_dir(args.plot, '--plot') if args.plot else None
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter('always')
         result = analyze_run(load_recorded_run(args.run, args.topic, args.axis),
                              args.bandwidth, args.settle)
     issues = list(dict.fromkeys(str(w.message) for w in caught
                                 if issubclass(w.category, (UserWarning, RuntimeWarning))))
-    kalibr = result.kalibr_yaml() if args.kalibr else None
-    if args.plot:
-        result.plot(Path(args.plot))
+    kalibr, kalibr_error = None, None
+    if kalibr_out is not None:
+        try:
+            kalibr = result.kalibr_yaml()
+        except ValueError as e:           # a term the record does not identify
+            kalibr_error = f'{e}; {kalibr_out} not written'
+    if plot_dir is not None:
+        result.plot(plot_dir)
     for text in issues:
         print(f'memsgyro analyze: warning: {text}', file=sys.stderr)
     report = {**result.to_dict(), 'warnings': issues}
@@ -368,8 +407,11 @@ def cmd_analyze(args) -> int:
                     f'{report["axis"]} (truth: {report["truth_topic"] or "none"})')
         for note in report['notes']:
             print(f'note: {note}')
+    if kalibr_error is not None:
+        print(f'memsgyro analyze: error: {kalibr_error}', file=sys.stderr)
+        return 2
     if kalibr is not None:
-        Path(args.kalibr).write_text(kalibr)
+        kalibr_out.write_text(kalibr)
     return 0
 
 
@@ -489,17 +531,29 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as e:        # --help (0) or an argparse usage error (2)
         return int(e.code or 0)
+    import warnings
+
     from memsgyro_sim.model.device import DeviceError
     from memsgyro_sim.sim.integrator import PullIn
+
+    def show_warning(message, category, filename, lineno, file=None, line=None):
+        print(f'memsgyro {args.command}: warning: {message}', file=sys.stderr)
+
+    shown, warnings.showwarning = warnings.showwarning, show_warning
     try:
         return args.func(args)
-    except (DeviceError, UsageError, ValueError, KeyError) as e:
+    except (DeviceError, UsageError, ValueError, KeyError, FileNotFoundError) as e:
         msg = e.args[0] if isinstance(e, KeyError) and e.args else str(e)
         print(f'memsgyro {args.command}: error: {msg}', file=sys.stderr)
         return 2
     except (PullIn, FloatingPointError) as e:
         print(f'memsgyro {args.command}: {e}', file=sys.stderr)
         return 1
+    except OSError as e:                # a file that could not be read or written
+        print(f'memsgyro {args.command}: error: {e}', file=sys.stderr)
+        return 1
+    finally:
+        warnings.showwarning = shown
 
 
 if __name__ == '__main__':

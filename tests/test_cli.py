@@ -132,6 +132,12 @@ def test_bad_voltage_pair(capsys, tmp_path):
     assert code == 2 and "'nosuch'" in err and 'drive' in err
 
 
+def test_a_missing_input_file_is_bad_input(capsys, tmp_path):
+    for command in ('analyze', 'replay'):
+        code, _, err = run(capsys, command, str(tmp_path / 'none.mcap'))
+        assert code == 2 and 'no such' in err and 'Traceback' not in err, command
+
+
 def test_unknown_output_suffix(capsys, tmp_path):
     code, _, err = run(capsys, 'simulate', '--duration', '1e-4', '--out', str(tmp_path / 'a.h5'))
     assert code == 2 and "'.h5'" in err and '.npz' in err and '.csv' in err
@@ -167,9 +173,12 @@ def test_simulate_npz_and_csv(capsys, tmp_path):
 
 def test_simulate_writes_the_run_up_to_pull_in(capsys, tmp_path):
     """30 V on midos_gyro's drive electrode is past its static pull-in (18.7 V): the states
-    up to the contact are written, the last one touching, and the summary says so."""
-    summary = run_json(capsys, 'simulate', '--duration', '5e-3', '--voltage', 'drive=30',
-                       '--out', str(tmp_path / 'p.npz'))
+    up to the contact are written, the last one touching, the summary says so, and the
+    status is 1 (the run failed), as for an .mcap run."""
+    code, out, _ = run(capsys, 'simulate', '--duration', '5e-3', '--voltage', 'drive=30',
+                       '--out', str(tmp_path / 'p.npz'), '--json')
+    summary = json.loads(out)
+    assert code == 1
     d = np.load(tmp_path / 'p.npz')
     assert summary['pulled_in'] and summary['samples'] == len(d['t']) > 2
     assert d['t'][-1] == summary['pull_in_t_s'] < 5e-3

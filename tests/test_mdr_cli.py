@@ -73,6 +73,9 @@ def test_width_sweep_follows_the_split_mode_closed_form(capsys, tmp_path):
     (['mdr', '--sweep', 'beams.*.wdth'], 'wdth'),
     (['mdr', '--sweep', 'beams.*.width', '--span', '0.1', '-0.1'], '--span'),
     (['mdr', '--plot', 'x.png'], '--sweep'),
+    (['mdr', '--sense-bias', 'nan'], '--sense-bias must be a finite number'),
+    (['mdr', '--sweep', 'gyro.sense.dc_bias', '--span', '0', '1'], 'its value is 0'),
+    (['mdr', '--sweep', 'beams.*.width', '--plot', '/no/such/dir/x.png'], 'no directory'),
 ])
 def test_mdr_bad_input_is_one_clear_line(capsys, argv, message):
     assert main(argv) == 2
