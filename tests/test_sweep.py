@@ -99,6 +99,8 @@ def test_key_path_change_errors(data):
         set_value(data, 'squeeze_films.*.pressure', 0.1, 'relative')   # None has no scale
     with pytest.raises(BadKeyPath, match='unknown change'):
         set_value(data, 'beams.0.width', 0.1, 'percent')
+    with pytest.raises(BadKeyPath, match='its value is 0, which a relative change leaves'):
+        set_value(data, 'gyro.sense.dc_bias', 0.0, 'relative')        # 0 x (1 + r) is 0
     with pytest.raises(BadKeyPath, match='the matches differ'):
         get_value(set_value(data, 'beams.0.width', 1e-6, 'add'), 'beams.*.width')
 
@@ -290,6 +292,16 @@ def test_resume_refuses_another_sweep(tmp_path, capsys):
     assert 'holds a different sweep' in err and 'params' in err
     with pytest.raises(SweepStoreError, match='not a sweep dataset'):
         read_manifest(tmp_path)
+
+
+def test_manifest_units_of_a_relative_and_an_absolute_column(tmp_path):
+    """A rel: column holds the relative change (dimensionless), an abs: one the value."""
+    out = tmp_path / 'u.parquet'
+    assert main(['sweep', '--param', 'beams.*.width=rel:-0.01,0.01', '--param',
+                 'gyro.sense.dc_bias=0,1', '--metric', 'f_sense_hz', '--workers', '0',
+                 '--no-progress', '--out', str(out)]) == 0
+    assert read_manifest(out)['param_units'] == {'beams.*.width': '1',
+                                                 'gyro.sense.dc_bias': 'V'}
 
 
 def test_resume_refuses_points_of_other_code(tmp_path, capsys, monkeypatch):

@@ -193,8 +193,10 @@ class ResultStore:
         self.out.mkdir(parents=True, exist_ok=True)
         manifest = {**want, 'columns': self.sweep.columns, 'nominal': nominal(),
                     'metric_units': {m: METRICS[m].unit for m in self.sweep.metrics},
-                    'param_units': {k: unit_of(self.sweep.data, k)
-                                    for k in self.sweep.param_columns}}
+                    # a rel: column holds the relative change: dimensionless
+                    'param_units': {p.key: '1' if p.mode == 'rel' else unit_of(self.sweep.data,
+                                                                              p.key)
+                                    for p in self.sweep.spec.params}}
         self._atomic_write(MANIFEST, lambda p: p.write_text(json.dumps(manifest, indent=1)))
         return manifest
 

@@ -212,6 +212,9 @@ def _new_value(path: tuple, old, ann, value, change: str):
                              f'but the value is {old!r}; set the value instead')
         if not _is_number(value):
             raise BadKeyPath(f'{path_text(path)}: change {value!r} is not a number')
+        if change == 'relative' and old == 0:
+            raise BadKeyPath(f'{path_text(path)}: its value is 0, which a relative change '
+                             f'leaves at 0; change it by an absolute amount instead (abs:)')
         value = old * (1.0 + value) if change == 'relative' else old + value
     if _takes_int(ann) and _is_number(value) and float(value).is_integer():
         return int(value)
