@@ -237,3 +237,28 @@ def test_bad_commands_raise_and_leave_the_run_untouched():
         sim.set_drive_bias(math.nan)
     after = sim.commands
     assert all(np.array_equal(before[k], after[k]) for k in before)
+
+
+def test_bad_run_arguments_name_the_duration_and_seed():
+    sim = GyroSimulator('midos_gyro', noise=False)
+    for bad in (-1.0, math.nan, math.inf, '1'):
+        with pytest.raises(ValueError, match='duration must be a finite number of seconds'):
+            sim.run(bad)
+    with pytest.raises(ValueError, match='less than half an output period'):
+        sim.run(1e-4)                            # 0.1 output periods at 1 kHz
+    assert len(sim.run(0.0)) == 0 and sim.t == 0.0
+    for bad in (True, -1, 1.5):
+        with pytest.raises(ValueError, match='seed must be an integer'):
+            GyroSimulator('midos_gyro', seed=bad)
+
+
+def test_reset_with_a_seed_repeats_the_noise_from_rest():
+    sim = GyroSimulator('midos_gyro', seed=4)
+    first = sim.run(0.05)
+    sim.run(0.02)
+    sim.reset()                                  # the noise stream goes on: another run
+    assert not np.array_equal(sim.run(0.05).rate, first.rate)
+    sim.reset(seed=4)                            # restarted: the first run again
+    again = sim.run(0.05)
+    assert np.array_equal(again.rate, first.rate) and np.array_equal(again.position,
+                                                                      first.position)

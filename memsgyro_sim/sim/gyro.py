@@ -19,6 +19,7 @@ angular acceleration G_F = dW_F/dt is continuous and bounded.
 
 from __future__ import annotations
 
+import math
 from collections import OrderedDict
 from dataclasses import dataclass, fields
 from typing import Optional, Union
@@ -97,6 +98,12 @@ _SAMPLE_COLUMNS = [({'truth': (3,), 'position': (6,), 'velocity': (6,), 'effort'
     for f in fields(GyroSamples)]
 
 
+def _seed(seed) -> int:
+    if not (isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) and seed >= 0):
+        raise ValueError(f'seed must be an integer >= 0, got {seed!r}')
+    return int(seed)
+
+
 def _finite(name: str, value, shape=None) -> np.ndarray:
     v = np.asarray(value, float)
     if shape is not None and v.shape != shape:
@@ -114,8 +121,7 @@ class GyroSimulator:
                  bandwidth: Optional[float] = None, noise: bool = True):
         self.device = load_device(device) if isinstance(device, str) else device
         cfg = self.config = gyro_config(self.device)
-        if not (isinstance(seed, (int, np.integer)) and seed >= 0):
-            raise ValueError(f'seed must be an integer >= 0, got {seed!r}')
+        self.seed = _seed(seed)
         self.drive_mode = cfg.drive.mode if drive_mode is None else drive_mode
         if self.drive_mode not in DRIVE_MODES:
             raise ValueError(f'drive_mode must be one of {sorted(DRIVE_MODES)}, got '
@@ -127,7 +133,6 @@ class GyroSimulator:
         if not 0 < self.bandwidth < self.output_rate / 2:
             raise ValueError(f'bandwidth must be in (0, output_rate/2 = '
                              f'{self.output_rate / 2:g}) Hz, got {self.bandwidth}')
-        self.seed = int(seed)
         self.model = DeviceModel.from_device(self.device)
         self.dyn = Dynamics(self.model)
         self.response = resp = gyro_response(self.dyn)
@@ -222,9 +227,16 @@ class GyroSimulator:
         self.reset()
 
     # --- state ---------------------------------------------------------------------------
-    def reset(self, state=None) -> None:
+    def reset(self, state=None, seed: Optional[int] = None) -> None:
         """Back to rest at the operating point (or to the 12 states given), t = 0,
-        electronics cleared (commands kept)."""
+        electronics cleared. Commands are kept, and the frame already turns at the commanded
+        rate (no filter transient). The noise stream goes on where it was, unless `seed`
+        restarts it as GyroSimulator(..., seed=seed) starts it. (For a run that repeats a
+        fresh simulator's bit for bit, make a new one: the filter transient and the
+        linearisation in use may differ.)"""
+        if seed is not None:
+            self.seed = _seed(seed)
+            self._rng = np.random.default_rng(self.seed)
         self._y = (self.response.y_eq.copy() if state is None
                    else _finite('state', state, (12,)).copy())
         self._s = np.zeros(gl.N_STATE)
@@ -384,4 +396,12 @@ class GyroSimulator:
 
     def run(self, duration: float) -> GyroSamples:
         """advance() over `duration` seconds (rounded to whole output periods)."""
-        return self.advance(int(round(duration * self.output_rate)))
+        if not (isinstance(duration, (int, float, np.number)) and math.isfinite(duration)
+                and duration >= 0):
+            raise ValueError(f'duration must be a finite number of seconds >= 0, got '
+                             f'{duration!r}')
+        n = int(round(duration * self.output_rate))
+        if duration > 0 and n == 0:
+            raise ValueError(f'duration {duration:g} s is less than half an output period '
+                             f'({self.output_period:g} s): no sample')
+        return self.advance(n)
