@@ -157,15 +157,23 @@ def test_node_follows_sim_time_and_validates_changes(ctx, tmp_path):
     probe = Probe(ctx, table)
     probe.subscribe('frame/angular_velocity', Vector3Stamped)
     clock_pub = probe.probe.create_publisher(Clock, '/clock', 10)
-    first = probe.wait_for('frame/angular_velocity', 1)[0]
-    assert (first.vector.x, first.vector.y, first.vector.z) == (0.0, 0.0, 1.0)  # tau = 0
-    msg = Clock()
-    msg.clock.sec, msg.clock.nanosec = 2, 500_000_000          # tau = 2.5 s: third step
-    probe.spin_until(lambda: clock_pub.get_subscription_count() > 0, what='/clock matched')
-    clock_pub.publish(msg)
+    # A clock source that starts at 100 s (a replay, a simulator): nothing before its first
+    # /clock (200 ticks of the table's timer pass), then the profile from its start.
+    probe.spin_until(lambda: clock_pub.get_subscription_count() >= 2, what='/clock matched')
+    end = time.monotonic() + 1.0
+    probe.spin_until(lambda: time.monotonic() > end, what='1 s of ticks')
     got = probe.got['frame/angular_velocity']
+    assert got == []
+    msg = Clock()
+    msg.clock.sec = 100
+    clock_pub.publish(msg)
+    probe.spin_until(lambda: len(got) > 0, what='the first command')
+    assert (got[0].vector.x, got[0].vector.y, got[0].vector.z) == (0.0, 0.0, 1.0)  # tau = 0
+    assert (got[0].header.stamp.sec, got[0].header.stamp.nanosec) == (100, 0)
+    msg.clock.sec, msg.clock.nanosec = 102, 500_000_000        # tau = 2.5 s: third step
+    clock_pub.publish(msg)
     probe.spin_until(lambda: got[-1].vector.z == 3.0, what='the third step')
-    assert (got[-1].header.stamp.sec, got[-1].header.stamp.nanosec) == (2, 500_000_000)
+    assert (got[-1].header.stamp.sec, got[-1].header.stamp.nanosec) == (102, 500_000_000)
     assert got[-1].header.frame_id == 'imu_link'
 
     (bad,) = table.set_parameters([Parameter('profile', value='file')])

@@ -1,10 +1,12 @@
 """The ``rate_table`` node: a gyro test lab's rate table, publishing frame-rate profiles.
 
 It publishes ``frame/angular_velocity`` (geometry_msgs/Vector3Stamped, rad/s, sensor frame)
-at ``publish_rate`` [Hz] of wall time (a steady-clock timer, so it runs before any
-``/clock`` exists).  The value is the profile (``memsgyro_sim.ros.profiles``) at the profile
-time tau = now - t0, with now the node's ROS clock (sim time under ``use_sim_time``) and t0
-its value at the first tick.  Stamps are that ROS time.  With ``duration`` > 0 the node
+at ``publish_rate`` [Hz] of wall time (a steady-clock timer).  The value is the profile
+(``memsgyro_sim.ros.profiles``) at the profile time tau = now - t0, with now the node's ROS
+clock (sim time under ``use_sim_time``) and t0 its value at the first tick.  Stamps are that
+ROS time.  Under sim time the node publishes nothing before the first ``/clock``: its clock
+reads 0 until then, which would start the profile at 0 and jump it to wherever the clock
+source starts (a replay, a simulator).  With ``duration`` > 0 the node
 exits once tau >= duration.  Profile parameters may be changed at run time; a change that
 does not make a valid profile is rejected and the running profile is kept.
 
@@ -19,11 +21,13 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock as ClockMsg
 
 from memsgyro_sim.ros.entry import run_node, spin_until_done
-from memsgyro_sim.ros.messages import COMMAND_QOS, vector3_stamped
+from memsgyro_sim.ros.messages import COMMAND_QOS, ns_from_time, vector3_stamped
 from memsgyro_sim.ros.parameters import (
-    check_choices, declare_parameters, parameter_values, ParameterError, ParameterSpec)
+    check_values, declare_parameters, parameter_values, ParameterError, ParameterSpec)
 from memsgyro_sim.ros.profiles import INTERPOLATIONS, KINDS, make_profile, ProfileError
 
 __all__ = ['RateTable', 'SPECS', 'main']
@@ -62,6 +66,10 @@ SPECS = (
 )
 
 
+# Best effort, depth 1: matches a reliable /clock publisher and a best-effort one alike.
+CLOCK_SUB_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+
+
 class RateTable(Node):
     """Publishes the profile on ``frame/angular_velocity``; ``done`` once past ``duration``."""
 
@@ -84,9 +92,19 @@ class RateTable(Node):
                                           COMMAND_QOS)
         self._timer = self.create_timer(1.0 / values['publish_rate'], self._tick,
                                         clock=Clock(clock_type=ClockType.STEADY_TIME))
+        # Under sim time: the first /clock's time, once one has come (rclpy's time source
+        # sets the clock from the same message, maybe after this node's callback).
+        self._sim_time = self.get_clock().ros_time_is_active
+        self._first_clock_ns: Optional[int] = None
+        if self._sim_time:
+            self.create_subscription(ClockMsg, '/clock', self._on_clock, CLOCK_SUB_QOS)
+
+    def _on_clock(self, msg: ClockMsg) -> None:
+        if self._first_clock_ns is None:
+            self._first_clock_ns = ns_from_time(msg.clock)
 
     def _validate(self, params: List[Parameter]) -> SetParametersResult:
-        reason = check_choices(SPECS, params)
+        reason = check_values(SPECS, params)
         if reason is None and self._declared():
             values = parameter_values(self, SPECS)
             values.update({p.name: p.value for p in params if p.name in values})
@@ -105,6 +123,8 @@ class RateTable(Node):
 
     def _tick(self) -> None:
         now_ns = self.get_clock().now().nanoseconds
+        if self._sim_time and (self._first_clock_ns is None or now_ns < self._first_clock_ns):
+            return                              # no sim time yet
         if self._t0_ns is None:
             self._t0_ns = now_ns
         tau = (now_ns - self._t0_ns) * 1e-9
