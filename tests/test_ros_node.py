@@ -269,6 +269,7 @@ def test_runtime_parameter_changes_are_validated(ctx):
     assert 'out of range' in rejected(command_timeout=-1.0)
     assert "'hold', 'zero'" in rejected(on_timeout='never')
     assert 'gravity' in rejected(gravity=[0.0, 0.0])
+    assert '[-1000.0, 1000.0] [m/s^2] per element' in rejected(gravity=[0.0, 0.0, 5000.0])
     assert '[0.0, 1000.0]' in rejected(drive_voltage=-1.0)     # an amplitude in closed loop
     assert 'drive_voltage' in rejected(drive_voltage=float('nan'))
     assert sim.commands['drive_voltage'] == 5.0, 'rejected changes leave the simulation alone'
@@ -369,6 +370,29 @@ def test_command_timeout_policy(ctx, policy, expected):
     probe.send('frame/angular_velocity', vec(0.25))
     assert not node.run.gate.stale
     assert list(sim.commands['frame_rate']) == [0.25, 0.0, 0.0]
+    probe.close()
+    node.destroy_node()
+
+
+def test_diagnostics_name_the_node_with_its_namespace(ctx):
+    node = GyroNode(context=ctx, namespace='gyro_x',
+                    parameter_overrides=[Parameter('time_mode', value='external')])
+    names = {s.name for s in node.publish_diagnostics().status}
+    assert names and all(n.startswith('/gyro_x/gyro_node: ') for n in names), names
+    node.destroy_node()
+
+
+def test_switching_to_zero_while_stale_zeroes_the_frame_at_once(ctx):
+    node = make_node(ctx, time_mode='external', command_timeout=0.005, on_timeout='hold')
+    probe = Probe(ctx, node)
+    sim = node.run.sim
+    probe.clock(T0)
+    probe.send('frame/angular_velocity', vec(0.5))
+    probe.clock(T0 + 10 * MS)
+    assert node.run.gate.stale and list(sim.commands['frame_rate']) == [0.5, 0.0, 0.0]
+    (result,) = node.set_parameters([Parameter('on_timeout', value='zero')])
+    assert result.successful
+    assert list(sim.commands['frame_rate']) == [0.0, 0.0, 0.0]     # not only once stale anew
     probe.close()
     node.destroy_node()
 

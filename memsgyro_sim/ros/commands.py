@@ -56,8 +56,7 @@ class CommandGate:
         self.max_voltage = float(max_voltage)
         self._gravity = np.asarray(gravity, float)
         self.timeout = float(timeout)
-        if on_timeout not in ON_TIMEOUT:
-            raise ValueError(f'on_timeout must be one of {ON_TIMEOUT}; got {on_timeout!r}')
+        self.stale = False
         self.on_timeout = on_timeout
         self.accepted: Counter = Counter()
         self.rejected: Counter = Counter()
@@ -67,8 +66,20 @@ class CommandGate:
         self.drive_voltage: Optional[float] = None
         self.drive_bias: Optional[float] = None
         self._last_frame_t: Optional[float] = None
-        self.stale = False
         self._push_frame()
+
+    @property
+    def on_timeout(self) -> str:
+        return self._on_timeout
+
+    @on_timeout.setter
+    def on_timeout(self, policy: str) -> None:
+        """The policy for stale frame commands; 'zero' set while already stale acts at once."""
+        if policy not in ON_TIMEOUT:
+            raise ValueError(f'on_timeout must be one of {ON_TIMEOUT}; got {policy!r}')
+        self._on_timeout = policy
+        if self.stale and policy == 'zero':
+            self._zero_frame()
 
     # --- state -----------------------------------------------------------------------------
 
@@ -194,8 +205,12 @@ class CommandGate:
         if now - self._last_frame_t > self.timeout:
             self.stale = True
             if self.on_timeout == 'zero':
-                self.frame_rate = np.zeros(3)
-                self._acceleration = np.zeros(3)
-                self._direct_force = None
-                self._push_frame()
+                self._zero_frame()
         return self.stale
+
+    def _zero_frame(self) -> None:
+        """A frame at rest: no rate, no acceleration (gravity only)."""
+        self.frame_rate = np.zeros(3)
+        self._acceleration = np.zeros(3)
+        self._direct_force = None
+        self._push_frame()

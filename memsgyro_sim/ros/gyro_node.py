@@ -34,7 +34,7 @@ from memsgyro_sim.ros.messages import (
     clock_message, CLOCK_QOS, COMMAND_QOS, COMMAND_TOPICS, DIAGNOSTICS_QOS, DIAGNOSTICS_TOPIC,
     ns_from_time, OUTPUT_QOS, OUTPUT_TOPICS)
 from memsgyro_sim.ros.parameters import (
-    check_choices, declare_parameters, parameter_values, ParameterError, ParameterSpec)
+    check_values, declare_parameters, parameter_values, ParameterError, ParameterSpec)
 from memsgyro_sim.ros.recording import RunRecording
 from memsgyro_sim.ros.run import GyroRun
 
@@ -202,7 +202,7 @@ class GyroNode(Node):
     # --- parameters --------------------------------------------------------------------------
 
     def _validate(self, params: List[Parameter]) -> SetParametersResult:
-        reason = check_choices(SPECS, params)
+        reason = check_values(SPECS, params)
         for param in params:
             if reason:
                 break
@@ -350,8 +350,9 @@ class GyroNode(Node):
         if self.time_mode == 'realtime' and self._wall_start is not None:
             lag = max(0.0, self._steady.now().nanoseconds * 1e-9 - self._wall_start
                       - run.sim.t)
-        health = run.health(self.get_name(), str(self._p['device']), self.time_mode, lag=lag,
-                            lag_warn=self._p['lag_warn'], clock_reanchors=self.clock_reanchors)
+        health = run.health(self.get_fully_qualified_name(), str(self._p['device']),
+                            self.time_mode, lag=lag, lag_warn=self._p['lag_warn'],
+                            clock_reanchors=self.clock_reanchors)
         return run.diagnostics(health, self._publish)
 
     @property

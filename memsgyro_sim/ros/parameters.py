@@ -5,9 +5,10 @@ choices, read-only flag).  ``declare_parameters`` declares them all with a
 ``ParameterDescriptor`` that carries the description, the unit and the range, so
 ``ros2 param describe`` shows them, and turns rclpy's start-up exceptions (a value out of
 range, or an integer given for a double, which rclpy refuses at declare time) into one
-``ParameterError`` naming the parameter and its allowed values.  ``check_choices`` is the
-part of validation a descriptor cannot express (a string from a fixed list), for use in a
-node's set-parameters callback, at start-up and at run time alike.
+``ParameterError`` naming the parameter and its allowed values.  ``check_values`` is the
+part of validation a descriptor cannot express (a string from a fixed list, the range of
+the elements of a list), for use in a node's set-parameters callback, at start-up and at
+run time alike.
 """
 
 from dataclasses import dataclass
@@ -20,7 +21,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 import yaml
 
-__all__ = ['ParameterError', 'ParameterSpec', 'check_choices', 'declare_parameters',
+__all__ = ['ParameterError', 'ParameterSpec', 'check_values', 'declare_parameters',
            'parameter_values', 'parameters_yaml']
 
 
@@ -89,15 +90,23 @@ def _describe_value(value: Any) -> str:
     return f'{_KIND.get(type(value), type(value).__name__)} {value!r}'
 
 
-def check_choices(specs: Iterable[ParameterSpec], parameters: Iterable[Parameter]
-                  ) -> Optional[str]:
-    """Reason string if a string parameter is not one of its choices, else None."""
+def check_values(specs: Iterable[ParameterSpec], parameters: Iterable[Parameter]
+                 ) -> Optional[str]:
+    """Reason string if a string parameter is not one of its choices, or an element of a
+    list parameter is outside its range (rclpy checks the ranges of scalars only), else
+    None."""
     by_name = {s.name: s for s in specs}
     for param in parameters:
         spec = by_name.get(param.name)
-        if spec is not None and spec.choices is not None and param.value not in spec.choices:
+        if spec is None:
+            continue
+        if spec.choices is not None and param.value not in spec.choices:
             return (f'parameter {param.name!r} must be {spec.allowed()}; '
                     f'got {param.value!r}')
+        if (spec.range is not None and isinstance(param.value, (list, tuple))
+                and not all(spec.range[0] <= v <= spec.range[1] for v in param.value)):
+            return (f'parameter {param.name!r} must be {spec.allowed()} per element; '
+                    f'got {list(param.value)!r}')
     return None
 
 
