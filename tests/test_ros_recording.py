@@ -334,6 +334,27 @@ def _imu_count(path):
             return 0
 
 
+def test_a_set_point_changed_by_parameter_is_recorded_as_its_command(tmp_path):
+    """drive_voltage set at run time is written as the drive/voltage message it equals, at
+    the sim stamp it took effect, so that replaying the file's commands reproduces it."""
+    path = tmp_path / 'param.mcap'
+    with ros_context() as ctx:
+        node = GyroNode(context=ctx, parameter_overrides=[
+            Parameter(k, value=v) for k, v in dict(time_mode='external', record=str(path),
+                                                   diagnostics_period=3600.0).items()])
+        probe = Probe(ctx, node)
+        probe.clock(T0)
+        probe.clock(T0 + 5 * MS)
+        (result,) = node.set_parameters([Parameter('drive_voltage', value=4.0)])
+        assert result.successful
+        probe.clock(T0 + 10 * MS)
+        probe.close()
+        node.close()
+        node.destroy_node()
+    got = [(log, msg.data) for _, _, log, msg in read_messages(path, '/drive/voltage')]
+    assert got == [(T0 + 5 * MS, 4.0)]
+
+
 def test_a_signal_during_start_up_stops_cleanly_and_finishes_the_file(tmp_path, monkeypatch,
                                                                      capsys):
     """rclpy's SIGINT/SIGTERM handler shuts the context down; arriving while the node is

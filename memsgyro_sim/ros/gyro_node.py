@@ -27,6 +27,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
+from std_msgs.msg import Float64
 
 from memsgyro_sim.ros.commands import ON_TIMEOUT
 from memsgyro_sim.ros.entry import run_node, spin_until_done
@@ -252,7 +253,9 @@ class GyroNode(Node):
         gate = self._run.gate
         command = (gate.drive_voltage_command if name == 'drive_voltage'
                    else gate.drive_bias_command)
-        command(value, topic=f'parameter {name}')
+        if command(value, topic=f'parameter {name}') is None:
+            # In the recording as the command topic's message, which a replay applies.
+            self._run.record(name.replace('_', '/'), Float64(data=float(value)))
 
     # --- commands ----------------------------------------------------------------------------
 

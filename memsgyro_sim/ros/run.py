@@ -98,12 +98,18 @@ class GyroRun:
     def command(self, topic: str, msg: Any) -> Optional[str]:
         """Record and apply a command received on ``topic`` (relative name); None if applied,
         else the rejection reason (``CommandGate``)."""
+        self.record(topic, msg)
+        return self._handlers[topic](msg, self.sim.t)
+
+    def record(self, topic: str, msg: Any) -> None:
+        """Write a command message into the recording (if any) at the current sim stamp: the
+        ones received, and a set-point changed another way (a parameter), so that the file
+        replays it."""
         if self.recording is not None:
             if self.start_ns is None:
                 self._pre_start.append((topic, msg))
             else:
                 self.recording.write(topic, msg, self.now_ns())
-        return self._handlers[topic](msg, self.sim.t)
 
     # --- integration -------------------------------------------------------------------------
 
