@@ -59,16 +59,16 @@ def _output_file(path: str, option: str) -> Path:
 
 
 def _output_dir(path: str, option: str) -> Path:
-    """`path` as a directory this command can write into (made if missing), checked first."""
+    """`path` as a directory this command can make or write into, checked before any work
+    (it is made when the output is written)."""
     out = Path(path)
-    if out.exists() and not out.is_dir():
-        raise UsageError(f'{option} {path}: exists and is not a directory')
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise UsageError(f'{option} {path}: cannot make the directory ({e.strerror})') from None
-    if not os.access(out, os.W_OK):
-        raise UsageError(f'{option} {path}: directory is not writable')
+    base = out
+    while not base.exists() and base != base.parent:
+        base = base.parent                    # the existing directory it would be made in
+    if not base.is_dir():
+        raise UsageError(f'{option} {path}: {str(base)!r} exists and is not a directory')
+    if not os.access(base, os.W_OK):
+        raise UsageError(f'{option} {path}: directory {str(base)!r} is not writable')
     return out
 
 

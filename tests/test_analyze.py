@@ -568,7 +568,10 @@ def test_unwritable_outputs_are_refused_before_any_work(tmp_path, capsys):
     run = tmp_path / 'not_read.mcap'           # never opened: the paths are checked first
     (tmp_path / 'afile').write_text('')
     for option, value, words in (('--plot', tmp_path / 'afile', 'not a directory'),
+                                 ('--plot', tmp_path / 'afile' / 'plots', 'not a directory'),
                                  ('--kalibr', tmp_path / 'no' / 'imu.yaml', 'no directory'),
                                  ('--kalibr', tmp_path, 'is a directory')):
         code, out, err = run_cli(capsys, run, option, value)
         assert code == 2 and out == '' and words in err and 'Traceback' not in err
+    code, out, err = run_cli(capsys, run, '--plot', tmp_path / 'new' / 'plots')
+    assert code == 2 and 'no such' in err and not (tmp_path / 'new').exists()   # nothing made
