@@ -162,6 +162,7 @@ def _dc_volts(model, items):
 def cmd_modes(args) -> int:
     import numpy as np
 
+    from memsgyro_sim.analysis.equilibrium import volts_text
     from memsgyro_sim.analysis.modes import modes
     dev, model, dyn = _load(args.device)
     volts = _dc_volts(model, args.voltage)
@@ -174,7 +175,7 @@ def cmd_modes(args) -> int:
     if args.json:
         print_json(result)
     else:
-        at = (', '.join(f'{n} {v:g} V' for n, v in result['volts'].items() if v)
+        at = (volts_text(model.source_names, volts)
               or 'no voltage (--voltage SOURCE=V for DC biases; the gyro\'s are in its '
                  'device file, gyro.drive.dc_bias)')
         print_table(('mode', 'frequency_hz', 'damping_ratio', 'q', 'dominant_dof'),
@@ -305,7 +306,7 @@ def cmd_simulate(args) -> int:
     from memsgyro_sim.sim.integrator import LawsonRK4, PullIn
     from memsgyro_sim.sim.waveforms import parse_waveform
     writer = _writer(args.out)
-    _output_file(args.out, '--out')
+    out = _output_file(args.out, '--out')
     if not (args.duration > 0 and math.isfinite(args.duration)):
         raise UsageError(f'--duration must be a positive number of seconds, got {args.duration}')
     if args.dt is not None and not (args.dt > 0 and math.isfinite(args.dt)):
@@ -331,7 +332,6 @@ def cmd_simulate(args) -> int:
                                               sample_every=args.sample_every), None
     except PullIn as e:      # the run up to the contact is written; the status says it failed
         traj, pulled = e.trajectory, e
-    out = Path(args.out)
     writer(out, traj.t, traj.y)
     names = _header()[1:]
     peak = np.abs(traj.y).max(axis=0)

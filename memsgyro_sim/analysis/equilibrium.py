@@ -53,27 +53,33 @@ class NoEquilibrium(ValueError):
 EQUILIBRIUM_RESIDUAL = 1e-9
 
 
-def stable_equilibrium(dyn: Dynamics, volts=None, a_frame=ZERO3, w_frame=ZERO3) -> np.ndarray:
-    """`static_equilibrium`, checked to be one the device can rest in: converged, free of
-    contact, and stable (no eigenvalue of the Jacobian with Re lambda > 1e-6 |lambda|:
-    Lyapunov's indirect method; past pull-in the equilibrium that remains is a saddle).
-    Raises NoEquilibrium otherwise, naming the voltages."""
+def volts_text(names, volts) -> str:
+    """'drive 5 V, sense_bias 2 V' for the sources at a non-zero voltage ('' for none)."""
+    v = np.zeros(len(names)) if volts is None else np.asarray(volts, float)
+    return ', '.join(f'{n} {x:g} V' for n, x in zip(names, v) if x != 0.0)
+
+
+def stable_equilibrium(dyn: Dynamics, volts=None, a_frame=ZERO3,
+                       w_frame=ZERO3) -> tuple[np.ndarray, np.ndarray]:
+    """(X, J): `static_equilibrium`, checked to be one the device can rest in (converged,
+    free of contact, and stable: no eigenvalue of its Jacobian J with Re lambda > 1e-6
+    |lambda|, Lyapunov's indirect method; past pull-in the equilibrium that remains is a
+    saddle), and that Jacobian. Raises NoEquilibrium otherwise, naming the voltages."""
     x_eq, residual = static_equilibrium(dyn, volts, a_frame, w_frame)
     y_eq = np.r_[x_eq, np.zeros(6)]
-    names = dyn.model.source_names
-    v = np.zeros(len(names)) if volts is None else np.asarray(volts, float)
-    at = ', '.join(f'{n} {x:g} V' for n, x in zip(names, v) if x != 0.0) or 'no voltage'
+    at = volts_text(dyn.model.source_names, volts) or 'no voltage'
     if residual > EQUILIBRIUM_RESIDUAL:
         raise NoEquilibrium('no_convergence', f'no static equilibrium at {at} (relative '
                             f'residual {residual:.3g}; beyond pull-in?)')
     if dyn.in_contact(y_eq):
         raise NoEquilibrium('pull_in', f'the equilibrium at {at} touches an electrode (gap '
                             f'fraction {dyn.min_gap_fraction(y_eq):.3g}): pulled in')
-    lam = np.linalg.eigvals(jacobian(dyn, y_eq, volts, a_frame, w_frame))
+    J = jacobian(dyn, y_eq, volts, a_frame, w_frame)
+    lam = np.linalg.eigvals(J)
     if np.any(lam.real > 1e-6 * np.abs(lam)):
         raise NoEquilibrium('pull_in', f'the equilibrium at {at} is unstable (eigenvalue '
                             f'{lam[np.argmax(lam.real)]:.4g} 1/s): beyond pull-in')
-    return x_eq
+    return x_eq, J
 
 
 def jacobian(dyn: Dynamics, y0: np.ndarray, volts=None, a_frame=ZERO3, w_frame=ZERO3):

@@ -25,9 +25,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import brentq
 
-from memsgyro_sim.analysis.equilibrium import (NoEquilibrium, jacobian, stable_equilibrium,
-                                               state_scales)
-from memsgyro_sim.analysis.modes import modes
+from memsgyro_sim.analysis.equilibrium import NoEquilibrium, stable_equilibrium, state_scales
+from memsgyro_sim.analysis.modes import jacobian_modes
 from memsgyro_sim.model.device import Device, DeviceError
 from memsgyro_sim.model.dynamics import Dynamics
 from memsgyro_sim.model.gyro_config import DOF_NAMES, GyroConfig
@@ -98,8 +97,8 @@ def operating_volts(dyn: Dynamics, cfg: GyroConfig, drive_bias=None, sense_bias=
     return v
 
 
-def _mode_near(dyn, volts, dof):
-    found = [mo for mo in modes(dyn, volts)[0] if mo.dominant_dof == dof and mo.frequency_hz > 0]
+def _mode_near(all_modes, dof):
+    found = [mo for mo in all_modes if mo.dominant_dof == dof and mo.frequency_hz > 0]
     if not found:
         raise DeviceError(f'no oscillating mode is dominated by {dof!r}')
     return found[0]
@@ -110,7 +109,7 @@ def gyro_response(dyn: Dynamics, drive_bias=None, sense_bias=None) -> GyroRespon
     cfg = gyro_config(dyn.model.device)
     volts = operating_volts(dyn, cfg, drive_bias, sense_bias)
     try:
-        x_eq = stable_equilibrium(dyn, volts)
+        x_eq, J = stable_equilibrium(dyn, volts)
     except NoEquilibrium as e:
         m = dyn.model
         biased = [(key, src) for key, src in (('gyro.drive.dc_bias', cfg.drive.source),
@@ -121,7 +120,6 @@ def gyro_response(dyn: Dynamics, drive_bias=None, sense_bias=None) -> GyroRespon
         raise DeviceError(f'{keys}: {e}; allowed: below pull-in (memsgyro pullin '
                           f"--electrode NAME, NAME one of {names})") from None
     y_eq = np.r_[x_eq, np.zeros(6)]
-    J = jacobian(dyn, y_eq, volts)
     k_src = dyn.model.source_index(cfg.drive.source)
     dv = 1e-3 * max(abs(volts[k_src]), 1.0)
     e = np.zeros_like(volts)
@@ -129,8 +127,9 @@ def gyro_response(dyn: Dynamics, drive_bias=None, sense_bias=None) -> GyroRespon
     b = (dyn(y_eq, volts + e) - dyn(y_eq, volts - e)) / (2 * dv)
     i_d = DOF_NAMES.index(cfg.drive.dof)
     i_s = DOF_NAMES.index(cfg.sense.dof)
-    md = _mode_near(dyn, volts, cfg.drive.dof)
-    ms = _mode_near(dyn, volts, cfg.sense.dof)
+    all_modes = jacobian_modes(dyn, J)
+    md = _mode_near(all_modes, cfg.drive.dof)
+    ms = _mode_near(all_modes, cfg.sense.dof)
 
     def drive_phasor(w):
         # z phasor under the force V_ac sin(phi) <-> phasor -j per volt.

@@ -6,7 +6,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from memsgyro_sim.analysis.equilibrium import jacobian, stable_equilibrium
+from memsgyro_sim.analysis.equilibrium import stable_equilibrium
 from memsgyro_sim.model.assembly import DOF_NAMES
 from memsgyro_sim.model.dynamics import Dynamics
 
@@ -36,9 +36,13 @@ def modes(dyn: Dynamics, volts=None, w_frame=ZERO3, a_frame=ZERO3) -> tuple[list
     (M_ii |v_i|^2 with the rest mass matrix). Returns the modes and the equilibrium;
     NoEquilibrium (`stable_equilibrium`) beyond pull-in.
     """
-    x_eq = stable_equilibrium(dyn, volts, a_frame, w_frame)
-    y0 = np.r_[x_eq, np.zeros(6)]
-    lam, vec = np.linalg.eig(jacobian(dyn, y0, volts, a_frame, w_frame))
+    x_eq, J = stable_equilibrium(dyn, volts, a_frame, w_frame)
+    return jacobian_modes(dyn, J), x_eq
+
+
+def jacobian_modes(dyn: Dynamics, J: np.ndarray) -> list[Mode]:
+    """The modes of the Jacobian J at an equilibrium of dyn, sorted by frequency (`modes`)."""
+    lam, vec = np.linalg.eig(J)
     M = np.diag(dyn.model.mass_matrix)
     dominant = [DOF_NAMES[int(np.argmax(M * np.abs(vec[:6, k]) ** 2))] for k in range(12)]
     out = []
@@ -54,7 +58,7 @@ def modes(dyn: Dynamics, volts=None, w_frame=ZERO3, a_frame=ZERO3) -> tuple[list
             wn = np.sqrt(lam[a].real * lam[b].real)
             zeta = float(-(lam[a].real + lam[b].real) / (2 * wn))
             out.append(Mode(0.0, zeta, _q(zeta), dof))
-    return sorted(out, key=lambda m: m.frequency_hz), x_eq
+    return sorted(out, key=lambda m: m.frequency_hz)
 
 
 def _q(zeta: float) -> float:

@@ -129,7 +129,7 @@ class PointContext:
 
     @cached_property
     def operating_point(self):
-        """(Dynamics, DC volts, equilibrium state) at the DC biases, checked (_operating_point)."""
+        """(Dynamics, DC volts, Jacobian at the equilibrium), checked (_operating_point)."""
         return _operating_point(self.device)
 
 
@@ -145,7 +145,7 @@ def evaluate(device, names: list[str], options: EvalOptions, seed: int) -> dict[
 # --- linearised model ------------------------------------------------------------------
 
 def _operating_point(device):
-    """(Dynamics, DC volts, equilibrium state) at the gyro's DC biases, checked by
+    """(Dynamics, DC volts, Jacobian at the equilibrium) at the gyro's DC biases, checked by
     `stable_equilibrium`: none found is 'no_convergence', one that touches an electrode or
     is unstable 'pull_in'. Without a gyro section the biases are zero."""
     from memsgyro_sim.analysis.equilibrium import NoEquilibrium, stable_equilibrium
@@ -156,10 +156,10 @@ def _operating_point(device):
     volts = (np.zeros(dyn.n_sources) if device.gyro is None
              else operating_volts(dyn, device.gyro))
     try:
-        y_eq = np.r_[stable_equilibrium(dyn, volts), np.zeros(6)]
+        _, J = stable_equilibrium(dyn, volts)
     except NoEquilibrium as e:
         raise PointFailure(e.reason, str(e)) from None
-    return dyn, volts, y_eq
+    return dyn, volts, J
 
 
 def _mode_of(found, dof: str, role: str):
@@ -181,9 +181,9 @@ def _mode_of(found, dof: str, role: str):
 def _modes(ctx: PointContext) -> dict:
     """Modes of the equations linearised about the biased equilibrium (analysis/modes.py);
     without a gyro section the drive is z and the sense y."""
-    from memsgyro_sim.analysis.modes import modes
-    dyn, volts, _ = ctx.operating_point
-    found, _ = modes(dyn, volts)
+    from memsgyro_sim.analysis.modes import jacobian_modes
+    dyn, _, J = ctx.operating_point
+    found = jacobian_modes(dyn, J)
     gyro = ctx.device.gyro
     drive = _mode_of(found, gyro.drive.dof if gyro else 'z', 'drive')
     sense = _mode_of(found, gyro.sense.dof if gyro else 'y', 'sense')
