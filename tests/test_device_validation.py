@@ -596,3 +596,32 @@ def test_an_integer_too_large_for_a_float_is_a_device_error_not_an_overflow(tmp_
     path.write_text(text)
     with pytest.raises(DeviceError, match=r'body\.thickness.*<= 0\.01'):
         load_device(path)
+
+
+def test_point_in_polygon_agrees_with_matplotlib():
+    """The outline checks' point test against matplotlib's Path (an independent
+    implementation), on random points and on the vertices and edge midpoints, which count as
+    inside."""
+    from matplotlib.path import Path as MplPath
+    from memsgyro_sim.model.device import _inside_polygon
+    rng = np.random.default_rng(3)
+    h = np.array([[0, 0], [1, 0], [1, 1], [2, 1], [2, 0], [3, 0], [3, 3], [2, 3], [2, 2],
+                  [1, 2], [1, 3], [0, 3]], float)                  # an H, as the resonator's
+    star = np.array([[np.cos(a) * r, np.sin(a) * r] for a, r in zip(
+        np.linspace(0, 2 * np.pi, 10, endpoint=False), [1.0, 0.4] * 5)])
+    for poly in (h, h[::-1], star, star[::-1] * 1e-4):
+        lo, hi = poly.min(axis=0), poly.max(axis=0)
+        pts = lo + (hi - lo) * rng.uniform(-0.1, 1.1, (4000, 2))
+        ours = _inside_polygon(poly, pts)
+        ccw = poly if np.sum(poly[:, 0] * np.roll(poly[:, 1], -1)
+                             - np.roll(poly[:, 0], -1) * poly[:, 1]) > 0 else poly[::-1]
+        theirs = MplPath(ccw).contains_points(pts, radius=1e-12 * np.ptp(poly).max())
+        assert np.array_equal(ours, theirs)
+        assert 0.2 < ours.mean() < 0.9                                # both outcomes occur
+        mid = (ccw + np.roll(ccw, -1, axis=0)) / 2
+        assert _inside_polygon(poly, np.vstack([poly, mid])).all()
+        d = np.roll(ccw, -1, axis=0) - ccw
+        outward = np.column_stack([d[:, 1], -d[:, 0]]) / np.linalg.norm(d, axis=1)[:, None]
+        step = 1e-9 * np.ptp(poly)                     # 1000 times the edge tolerance
+        assert not _inside_polygon(poly, mid + step * outward).any()
+        assert _inside_polygon(poly, mid - step * outward).all()

@@ -437,12 +437,26 @@ def face_plane(body: Body, face: str) -> float:
 
 
 def _inside_polygon(poly: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    """Points inside or on the edge of the polygon (either orientation)."""
-    from matplotlib.path import Path as MplPath
-    x, y = poly[:, 0], poly[:, 1]
-    if np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y) < 0:
-        poly = poly[::-1]  # counter-clockwise, so that a positive radius widens the path
-    return MplPath(poly).contains_points(pts, radius=1e-12 * np.ptp(poly).max())
+    """Points inside or on the edge of the polygon (either orientation).
+
+    Inside: a ray from the point towards +x crosses the edges an odd number of times (the
+    even-odd rule; E. Haines, "Point in polygon strategies", Graphics Gems IV, 1994); on the
+    edge: within 1e-12 of the polygon's size from one.  Written out because importing
+    matplotlib for its Path took ~0.3 s of a device's load.
+    """
+    a = poly[:, None, :]                            # edge k runs from a[k] to b[k]
+    b = np.roll(poly, -1, axis=0)[:, None, :]
+    p = pts[None, :, :]
+    d = b - a
+    straddles = (a[..., 1] > p[..., 1]) != (b[..., 1] > p[..., 1])
+    with np.errstate(divide='ignore', invalid='ignore'):
+        x_cross = a[..., 0] + (p[..., 1] - a[..., 1]) * d[..., 0] / d[..., 1]
+    inside = np.count_nonzero(straddles & (p[..., 0] < x_cross), axis=0) % 2 == 1
+    with np.errstate(divide='ignore', invalid='ignore'):
+        t = np.clip(np.sum((p - a) * d, axis=-1) / np.sum(d * d, axis=-1), 0.0, 1.0)
+    t = np.nan_to_num(t)                            # a zero-length edge: its end point
+    distance = np.linalg.norm(p - a - t[..., None] * d, axis=-1).min(axis=0)
+    return inside | (distance <= 1e-12 * np.ptp(poly, axis=0).max())
 
 
 def patch_outside_body(body: Body, patch: FacePatch) -> str:
