@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
+from rclpy.serialization import deserialize_message
 from ros_helpers import Probe, ros_context
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
@@ -155,7 +156,7 @@ def test_pose_orientation_is_the_cardan_rotation_at_large_angles():
     samples.position[:, 3:] = [[1e-6, 2e-6, -3e-6], [0.0, 0.0, 0.0]]
     out = OutputMessages('imu_link', 0, 1e-4, 1e4, DOF)
     for i, (_, group) in enumerate(out.messages(samples, [MS, 2 * MS])):
-        pose = dict(group)['proof_mass/pose'].pose
+        pose = deserialize_message(dict(group)['proof_mass/pose'], PoseStamped).pose
         q = pose.orientation
         assert np.allclose(quat_to_matrix(q.x, q.y, q.z, q.w),
                            cardan_matrix(*samples.position[i, :3]), atol=1e-12)

@@ -1,7 +1,7 @@
 """Conversion between the simulator's numbers and ROS 2 messages; topic names, types and QoS.
 
 No physics here: ``OutputMessages`` turns the rows of a ``GyroSamples`` chunk into the
-messages the gyro publishes, and the ``*_from_*`` helpers read command messages back into
+messages the gyro publishes (their CDR bytes), and the ``*_from_*`` helpers read command messages back into
 numpy vectors.  All values SI, all vectors in the sensor frame (``frame_id``).
 
 Covariance convention on ``imu/data_raw`` (REP 145, sensor_msgs/Imu comments):
@@ -34,6 +34,8 @@ from rosgraph_msgs.msg import Clock
 from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64
+
+from memsgyro_sim.io.cdr import CdrLayout
 
 __all__ = [
     'CLOCK_QOS', 'COMMAND_QOS', 'COMMAND_TOPICS', 'DIAGNOSTICS_QOS', 'DIAGNOSTICS_TOPIC',
@@ -121,93 +123,101 @@ def vector_from_vector3(v) -> np.ndarray:
     return np.array([v.x, v.y, v.z], float)
 
 
-def _one_axis(value: float, axis: int) -> Tuple[float, float, float]:
-    out = [float('nan')] * 3
-    out[axis] = float(value)
-    return tuple(out)
-
-
 class OutputMessages:
-    """Builds the per-sample output messages of the gyro node from ``GyroSamples``."""
+    """The per-sample output messages of the gyro node from ``GyroSamples``, as CDR bytes.
+
+    Each topic's frame id, joint names and sequence lengths change only when ``frame_id``
+    is set, so its messages are encoded a chunk at a time from the sample arrays (``io.cdr.CdrLayout``,
+    with the fields in the .msg order of ``OUTPUT_TOPICS``' types); the bytes are what the
+    recorder writes and the publishers send (rclpy publishes bytes as they are).
+    """
 
     def __init__(self, frame_id: str, rate_axis: int, rate_variance: float,
                  unmeasured_variance: float, dof_names: Sequence[str]) -> None:
-        self.frame_id = frame_id
         self.rate_axis = int(rate_axis)
         self.dof_names = list(dof_names)
         cov = np.diag([float(unmeasured_variance)] * 3)
-        self._dead_covariance = cov.ravel().tolist()             # after pull-in
+        self._dead_covariance = cov.flatten()                    # after pull-in (a copy)
         cov[self.rate_axis, self.rate_axis] = float(rate_variance)
-        self._angular_covariance = cov.ravel().tolist()
-        self._unreported = [-1.0] + [0.0] * 8
+        self._angular_covariance = cov.flatten()
+        self.frame_id = frame_id
 
-    def _stamped(self, msg, stamp: Time):
-        msg.header.stamp = stamp
-        msg.header.frame_id = self.frame_id
-        return msg
+    @property
+    def frame_id(self) -> str:
+        return self._frame_id
 
-    def imu(self, stamp: Time, rate: float, pulled_in: bool = False) -> Imu:
-        msg = self._stamped(Imu(), stamp)
-        w = [0.0, 0.0, 0.0]
-        w[self.rate_axis] = float(rate)
-        msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z = w
-        msg.angular_velocity_covariance = (self._dead_covariance if pulled_in
-                                           else self._angular_covariance)
-        msg.orientation_covariance = self._unreported
-        msg.linear_acceleration_covariance = self._unreported
-        return msg
-
-    def _vector(self, stamp: Time, v: Sequence[float]) -> Vector3Stamped:
-        msg = self._stamped(Vector3Stamped(), stamp)
-        msg.vector.x, msg.vector.y, msg.vector.z = (float(v[0]), float(v[1]), float(v[2]))
-        return msg
+    @frame_id.setter
+    def frame_id(self, frame_id: str) -> None:
+        """Set the outputs' header.frame_id (their layouts change with its length)."""
+        self._frame_id = frame_id
+        unreported = [-1.0] + [0.0] * 8
+        n_dof, n_drive = len(self.dof_names), len(DRIVE_STATE_NAMES)
+        vector = CdrLayout().header(frame_id).float64('vector', 3)       # Vector3Stamped
+        self._layouts = {
+            'imu/data_raw': (CdrLayout().header(frame_id)                # sensor_msgs/Imu
+                             .doubles([0.0, 0.0, 0.0, 1.0]).doubles(unreported)
+                             .float64('angular_velocity', 3)
+                             .float64('angular_velocity_covariance', 9)
+                             .doubles([0.0, 0.0, 0.0]).doubles(unreported)),
+            'rate': vector,
+            'quadrature': vector,
+            'truth/angular_velocity': vector,
+            'proof_mass/state': (CdrLayout().header(frame_id).strings(self.dof_names)
+                                 .sequence(n_dof).float64('position', n_dof)
+                                 .sequence(n_dof).float64('velocity', n_dof)
+                                 .sequence(n_dof).float64('effort', n_dof)),
+            'proof_mass/pose': (CdrLayout().header(frame_id)             # PoseStamped
+                                .float64('position', 3).float64('orientation', 4)),
+            'drive/state': (CdrLayout().header(frame_id).strings(DRIVE_STATE_NAMES)
+                            .sequence(n_drive).float64('position', n_drive)
+                            .sequence(n_drive).doubles(_UNUSED)
+                            .sequence(n_drive).doubles(_UNUSED)),
+        }
 
     def messages(self, samples, stamps_ns: Sequence[int],
                  rows: Optional[Sequence[int]] = None
-                 ) -> Iterator[Tuple[int, List[Tuple[str, object]]]]:
-        """Yield ``(t_ns, [(topic, message), ...])`` for the ``rows`` of ``samples``.
+                 ) -> Iterator[Tuple[int, List[Tuple[str, bytes]]]]:
+        """Yield ``(t_ns, [(topic, cdr_bytes), ...])`` for the ``rows`` of ``samples``.
 
         ``stamps_ns[i]`` is the stamp of row ``i``; ``rows`` defaults to every row.
         """
+        rows = np.arange(len(stamps_ns)) if rows is None else np.asarray(rows, int)
+        n = len(rows)
+        if not n:
+            return
+        stamps = np.asarray(stamps_ns, np.int64)[rows]
+        stamp = {'sec': stamps // 1_000_000_000, 'nanosec': stamps % 1_000_000_000}
+        rate = np.asarray(samples.rate)[rows]
+        w = np.zeros((n, 3))
+        w[:, self.rate_axis] = rate
+        pulled = np.asarray(samples.pulled_in)[rows]
+        one_axis = np.full((n, 3), np.nan)
+        one_axis[:, self.rate_axis] = rate
+        quadrature = np.full((n, 3), np.nan)
+        quadrature[:, self.rate_axis] = np.asarray(samples.quadrature)[rows]
+        pos = np.asarray(samples.position)[rows]
         # Pose orientation: A_Fm = Rx(t1) Ry(t2) Rz(t3) (memsgyro_sim.model.kinematics) is
         # scipy's intrinsic 'XYZ' sequence; as_quat() gives (x, y, z, w).
-        rows = range(len(stamps_ns)) if rows is None else rows
-        if not len(rows):
-            return
-        quats = Rotation.from_euler(
-            'XYZ', np.asarray(samples.position)[np.asarray(rows, int), :3]).as_quat()
-        for k, i in enumerate(rows):
-            t_ns = stamps_ns[i]
-            stamp = time_from_ns(t_ns)
-            pos = samples.position[i]
-            state = self._stamped(JointState(), stamp)
-            state.name = self.dof_names
-            state.position = [float(v) for v in pos]
-            state.velocity = [float(v) for v in samples.velocity[i]]
-            state.effort = [float(v) for v in samples.effort[i]]
-            pose = self._stamped(PoseStamped(), stamp)
-            pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = (
-                float(pos[3]), float(pos[4]), float(pos[5]))
-            q = pose.pose.orientation
-            q.x, q.y, q.z, q.w = (float(v) for v in quats[k])
-            drive = self._stamped(JointState(), stamp)
-            drive.name = list(DRIVE_STATE_NAMES)
-            drive.position = [float(samples.drive_amplitude[i]),
-                              float(samples.drive_frequency[i]),
-                              float(samples.agc_voltage[i]),
-                              1.0 if samples.locked[i] else 0.0]
-            drive.velocity = _UNUSED
-            drive.effort = _UNUSED
-            yield t_ns, [
-                ('imu/data_raw', self.imu(stamp, samples.rate[i], samples.pulled_in[i])),
-                ('rate', self._vector(stamp, _one_axis(samples.rate[i], self.rate_axis))),
-                ('quadrature', self._vector(
-                    stamp, _one_axis(samples.quadrature[i], self.rate_axis))),
-                ('truth/angular_velocity', self._vector(stamp, samples.truth[i])),
-                ('proof_mass/state', state),
-                ('proof_mass/pose', pose),
-                ('drive/state', drive),
-            ]
+        drive = np.column_stack([samples.drive_amplitude, samples.drive_frequency,
+                                 samples.agc_voltage,
+                                 np.where(samples.locked, 1.0, 0.0)])[rows]
+        values = {
+            'imu/data_raw': {'angular_velocity': w, 'angular_velocity_covariance': np.where(
+                pulled[:, None], self._dead_covariance, self._angular_covariance)},
+            'rate': {'vector': one_axis},
+            'quadrature': {'vector': quadrature},
+            'truth/angular_velocity': {'vector': np.asarray(samples.truth)[rows]},
+            'proof_mass/state': {'position': pos,
+                                 'velocity': np.asarray(samples.velocity)[rows],
+                                 'effort': np.asarray(samples.effort)[rows]},
+            'proof_mass/pose': {'position': pos[:, 3:],
+                                'orientation': Rotation.from_euler('XYZ', pos[:, :3]).as_quat()},
+            'drive/state': {'position': drive},
+        }
+        encoded = [(topic, self._layouts[topic].encode(n, {**stamp, **values[topic]}))
+                   for topic in OUTPUT_TOPICS]
+        for k in range(n):
+            yield int(stamps[k]), [(topic, data[k]) for topic, data in encoded]
 
 
 def unreported(covariance: Sequence[float]) -> bool:

@@ -1,7 +1,7 @@
 """``memsgyro simulate ... --out RUN.mcap``: a gyro run recorded like gyro_node, without ROS.
 
 The commands are waveforms (``memsgyro_sim.sim.waveforms`` text forms) evaluated at the
-start of every output period; each change of value becomes a command message on the node's
+start of every output period (the run advances in one call from one change to the next); each change of value becomes a command message on the node's
 command topic (``frame/angular_velocity``, ``frame/linear_acceleration``, ``drive/voltage``,
 ``drive/bias``), recorded and applied through the same ``GyroRun`` the node uses, so the
 file has the node's topics, types, QoS and metadata, /diagnostics once per second of sim
@@ -15,6 +15,7 @@ from pathlib import Path
 import sys
 from typing import Dict, List, Optional, Tuple
 
+import numpy as np
 from std_msgs.msg import Float64
 
 from memsgyro_sim.ros.messages import vector3_stamped
@@ -39,6 +40,11 @@ def _waveforms(args) -> List[Tuple[str, list]]:
         if texts:
             out.append((topic, [parse_waveform(t) for t in texts]))
     return out
+
+
+def _command_values(streams, t: float) -> Dict[str, Tuple[float, ...]]:
+    """{topic: its command's values at sim time t}."""
+    return {topic: tuple(float(w(t)) for w in waves) for topic, waves in streams}
 
 
 def _message(topic: str, t_ns: int, values: Tuple[float, ...]):
@@ -90,17 +96,24 @@ def simulate_mcap(args) -> int:
     rejected: Dict[str, str] = {}
     rate_sum = 0.0
     try:
-        for k in range(n):
+        k = 0
+        while k < n:
             t = k * sim.output_period
-            for topic, waves in streams:
-                values = tuple(float(w(t)) for w in waves)
+            for topic, values in _command_values(streams, t).items():
                 if values != held[topic]:
                     held[topic] = values
                     reason = run.command(topic, _message(topic, run.now_ns(), values))
                     if reason is not None:
                         rejected.setdefault(topic, f'{values} at t = {t:g} s: {reason}')
-            rate_sum += float(run.advance(1).rate[0])
-            if (k + 1) % per_diagnostics == 0 or k + 1 == n:
+            # One call up to the next change of a command or the next diagnostics sample
+            # (a call per sample cost more than the sample's messages).
+            end = min(n, (k // per_diagnostics + 1) * per_diagnostics)
+            j = k + 1
+            while j < end and _command_values(streams, j * sim.output_period) == held:
+                j += 1
+            rate_sum += float(np.sum(run.advance(j - k).rate))
+            k = j
+            if k % per_diagnostics == 0 or k == n:
                 run.diagnostics(run.health('memsgyro_simulate', args.device, 'fast'))
     finally:
         run.close()
