@@ -493,7 +493,8 @@ def build_parser() -> argparse.ArgumentParser:
                    'numeric key path of the device file, e.g. beams.*.width (all beams)')
     s.add_argument('--span', nargs=2, type=float, metavar=('LOW', 'HIGH'),
                    help='relative change range of --sweep (default -0.1 0.1)')
-    s.add_argument('--points', type=int, help='points of --sweep (default 21)')
+    s.add_argument('--points', type=int, help='points of --sweep (default 21), spread over '
+                   '--span; the nominal (change 0) is added when the span holds it')
     s.add_argument('--plot', metavar='FILE.png', help='plot of --sweep: normalised MDR against '
                    'the relative change (the seed paper\'s Fig. 6)')
 

@@ -625,3 +625,24 @@ def test_point_in_polygon_agrees_with_matplotlib():
         step = 1e-9 * np.ptp(poly)                     # 1000 times the edge tolerance
         assert not _inside_polygon(poly, mid + step * outward).any()
         assert _inside_polygon(poly, mid - step * outward).all()
+
+
+def test_drive_amplitude_must_stay_below_a_third_of_the_drive_gap(write):
+    """midos_gyro drives z against 'drive_bottom' (bottom face, on the drive source): its
+    set-point must stay below gap / 3, the parallel-plate pull-in travel."""
+    data = bundled('midos_gyro')
+    gap = next(e['gap'] for e in data['electrodes'] if e['name'] == 'drive_bottom')
+    line = problem(write(mutated('midos_gyro', gyro__drive__amplitude_setpoint=0.9 * gap)),
+                   'gyro.drive.amplitude_setpoint')
+    assert "electrode 'drive_bottom'" in line and 'a third of its gap' in line
+    assert f'allowed: (0, {gap / 3:g}) m' in line
+    assert load_device(write(mutated('midos_gyro',
+                                     gyro__drive__amplitude_setpoint=0.99 * gap / 3)))
+
+
+def test_film_temperature_is_not_a_key(write):
+    """The films take viscosity and mean free path as given; a temperature that changed
+    nothing was accepted before."""
+    data = bundled('midos_gyro')
+    data['squeeze_films'][0]['temperature'] = 600.0
+    assert 'squeeze_films.0.temperature' in error_text(write(data))

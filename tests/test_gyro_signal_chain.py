@@ -262,3 +262,23 @@ def test_reset_with_a_seed_repeats_the_noise_from_rest():
     again = sim.run(0.05)
     assert np.array_equal(again.rate, first.rate) and np.array_equal(again.position,
                                                                       first.position)
+
+
+def test_a_set_point_the_supply_cannot_reach_is_refused_with_the_reachable_amplitude():
+    """At 1000 Pa the drive mode is overdamped to Q ~ 0.7: 1 um needs ~80 V against the 5 V
+    supply. The budget and the closed loop refuse it by name; the amplitude they say the
+    supply reaches is what the full nonlinear model settles to when driven open loop at
+    the supply limit (within 5 %: the first harmonic of the V^2 force and the film's
+    frequency dependence, both linearised in the message's figure)."""
+    data = midos_data()
+    data['environment']['pressure'] = 1000.0
+    data['gyro']['drive']['ac_amplitude'] = data['gyro']['drive']['supply_limit']
+    dev = device_from_dict(data)
+    for build in (lambda: noise_budget(dev), lambda: GyroSimulator(dev, noise=False)):
+        with pytest.raises(ValueError, match='gyro.drive.amplitude_setpoint') as info:
+            build()
+        assert 'gyro.drive.supply_limit 5 V' in str(info.value)
+    reachable = float(str(info.value).split('amplitude_setpoint <= ')[1].split(' m')[0])
+    sim = GyroSimulator(dev, noise=False, drive_mode='open_loop')
+    amp = sim.run(0.06).drive_amplitude[-10:]
+    assert np.mean(amp) == pytest.approx(reachable, rel=0.05)

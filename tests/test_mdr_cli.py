@@ -74,7 +74,9 @@ def test_width_sweep_follows_the_split_mode_closed_form(capsys, tmp_path):
     (['mdr', '--sweep', 'beams.*.width', '--span', '0.1', '-0.1'], '--span'),
     (['mdr', '--plot', 'x.png'], '--sweep'),
     (['mdr', '--sense-bias', 'nan'], '--sense-bias must be a finite number'),
-    (['mdr', '--sweep', 'gyro.sense.dc_bias', '--span', '0', '1'], 'its value is 0'),
+    (['mdr', '--sweep', 'gyro.sense.dc_bias', '--span', '0', '1'],
+     "use memsgyro sweep --param 'gyro.sense.dc_bias=LO:HI:N'"),
+    (['mdr', '--bandwidth', '1e9'], 'bandwidth must be in (0, 500] Hz'),
     (['mdr', '--sweep', 'beams.*.width', '--plot', '/no/such/dir/x.png'], 'no directory'),
 ])
 def test_mdr_bad_input_is_one_clear_line(capsys, argv, message):

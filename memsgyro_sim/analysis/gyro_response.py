@@ -100,7 +100,10 @@ def operating_volts(dyn: Dynamics, cfg: GyroConfig, drive_bias=None, sense_bias=
 def _mode_near(all_modes, dof):
     found = [mo for mo in all_modes if mo.dominant_dof == dof and mo.frequency_hz > 0]
     if not found:
-        raise DeviceError(f'no oscillating mode is dominated by {dof!r}')
+        overdamped = any(mo.dominant_dof == dof for mo in all_modes)
+        raise DeviceError(f'no oscillating mode is dominated by {dof!r}' + (
+            ': its modes are overdamped (lower environment.pressure or '
+            'squeeze_films[].pressure)' if overdamped else ''))
     return found[0]
 
 
@@ -169,3 +172,18 @@ def gyro_response(dyn: Dynamics, drive_bias=None, sense_bias=None) -> GyroRespon
     return GyroResponse(y_eq, volts, J, b, i_d, i_s, ax, w_lock / (2 * np.pi),
                         float(abs(drive_phasor(w_lock))), float(tau), complex(sense),
                         complex(quad), md.frequency_hz, ms.frequency_hz, md.q, ms.q)
+
+
+def check_drive_reachable(resp: GyroResponse, cfg: GyroConfig) -> None:
+    """Raise DeviceError unless the AGC can hold the amplitude set-point: it needs
+    V_ac = X_set / drive_gain (the linearised gain at the lock frequency) within
+    gyro.drive.supply_limit, the most it may apply."""
+    drive = cfg.drive
+    needed = drive.amplitude_setpoint / resp.drive_gain
+    if needed > drive.supply_limit:
+        raise DeviceError(
+            f'gyro.drive.amplitude_setpoint: {drive.amplitude_setpoint:g} m needs an AC drive '
+            f'of {needed:.3g} V at the lock frequency {resp.drive_frequency:.6g} Hz (drive '
+            f'mode Q {resp.drive_q:.3g}), above gyro.drive.supply_limit {drive.supply_limit:g} '
+            f'V: the AGC cannot reach it; allowed: amplitude_setpoint <= '
+            f'{drive.supply_limit * resp.drive_gain:.3g} m, or supply_limit >= {needed:.3g} V')

@@ -57,7 +57,15 @@ def mdr_sweep(device: str, key: str, span=(-0.1, 0.1), points: int = 21,
     values = [v for _, v in found]
     if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values):
         raise BadKeyPath(f'{key}: not a number ({", ".join(f"{p} = {v!r}" for p, v in found)})')
-    set_value(data, key, 0.0, 'relative')        # BadKeyPath now for a value it cannot change
+    try:
+        set_value(data, key, 0.0, 'relative')    # BadKeyPath now for a value it cannot change
+    except BadKeyPath as err:
+        if not all(v == 0 for v in values):
+            raise
+        raise BadKeyPath(f'{key}: its value is 0, which a relative change leaves at 0; '
+                         f'mdr --sweep changes values relatively: for values from LO to HI '
+                         f"use memsgyro sweep --param '{key}=LO:HI:N' --metric mdr_rad_s "
+                         f'--out F.csv') from err
     rel = np.unique(np.r_[np.linspace(lo, hi, points), 0.0] if lo <= 0 <= hi
                     else np.linspace(lo, hi, points))
     mdr = np.full(rel.shape, np.nan)

@@ -24,7 +24,8 @@ from typing import Optional, Union
 import numpy as np
 from scipy.constants import Boltzmann
 
-from memsgyro_sim.analysis.gyro_response import GyroResponse, gyro_config, gyro_response
+from memsgyro_sim.analysis.gyro_response import (
+    check_drive_reachable, GyroResponse, gyro_config, gyro_response)
 from memsgyro_sim.model.assembly import DeviceModel
 from memsgyro_sim.model.device import Device, load_device
 from memsgyro_sim.model.dynamics import Dynamics
@@ -126,13 +127,20 @@ def budget_from_response(dyn: Dynamics, resp: GyroResponse, bandwidth_hz: float,
 
 def noise_budget(device: Union[str, Device], bandwidth_hz: Optional[float] = None,
                  sense_bias: Optional[float] = None) -> NoiseBudget:
-    """The budget of a device file with its noise switches (`gyro.noise`)."""
+    """The budget of a device file with its noise switches (`gyro.noise`).
+
+    The MDR is over `bandwidth_hz`, by default the output filter's `gyro.sense.bandwidth`
+    (``memsgyro mdr`` takes 10 Hz unless given --bandwidth); at most half the output rate.
+    """
     dev = load_device(device) if isinstance(device, str) else device
     cfg = gyro_config(dev)
     bw = cfg.sense.bandwidth if bandwidth_hz is None else float(bandwidth_hz)
-    if not bw > 0:
-        raise ValueError(f'bandwidth must be > 0 Hz, got {bw}')
+    nyquist = cfg.sense.output_rate / 2
+    if not 0 < bw <= nyquist:
+        raise ValueError(f'bandwidth must be in (0, {nyquist:g}] Hz (half of '
+                         f'gyro.sense.output_rate), got {bw:g}')
     dyn = Dynamics(DeviceModel.from_device(dev))
     resp = gyro_response(dyn, sense_bias=sense_bias)
+    check_drive_reachable(resp, cfg)
     n = cfg.noise
     return budget_from_response(dyn, resp, bw, n.thermomechanical, n.readout, n.drive_voltage)

@@ -320,12 +320,12 @@ class SqueezeFilm(FacePatch):
     name: str = Field(description='unique among beams, bushings, films and electrodes')
     pressure: Optional[Real] = Field(None, gt=0, le=1e7, json_schema_extra=unit('Pa'),
                                      description='ambient pressure; default environment')
-    temperature: Optional[Real] = Field(None, gt=0, le=2000, json_schema_extra=unit('K'),
-                                        description='gas temperature; default environment')
     viscosity: Real = Field(1.846e-5, gt=0, le=1.0, json_schema_extra=unit('Pa s'),
-                            description='dynamic viscosity (air, 300 K)')
+                            description='dynamic viscosity at the gas temperature (default: '
+                            'air at 300 K)')
     mean_free_path: Real = Field(0.068e-6, gt=0, le=1.0, json_schema_extra=unit('m'),
-                                 description='mean free path at mean_free_path_pressure')
+                                 description='mean free path at mean_free_path_pressure and '
+                                 'the gas temperature (default: air at 300 K)')
     mean_free_path_pressure: Real = Field(101325.0, gt=0, le=1e7,
                                           json_schema_extra=unit('Pa'),
                                           description='pressure at which mean_free_path is '
@@ -348,10 +348,12 @@ class Electrode(FacePatch):
 
 
 class Environment(StrictModel):
-    """Ambient conditions shared by films and noise."""
+    """Ambient conditions: the films' default pressure, the noise's temperature."""
 
     temperature: Real = Field(300.0, gt=0, le=2000, json_schema_extra=unit('K'),
-                              description='ambient temperature')
+                              description='temperature of the thermomechanical noise '
+                              '(4 k_B T c); the films take their gas viscosity and mean free '
+                              'path as given, at the gas temperature')
     pressure: Real = Field(101325.0, gt=0, le=1e7, json_schema_extra=unit('Pa'),
                            description='ambient (package) pressure')
 
@@ -406,9 +408,33 @@ class Device(StrictModel):
             if name is not None and name not in sources:
                 problems.append((key, f'no electrode is driven by source {name!r}; '
                                  f'sources: {sorted(sources)}'))
+        if self.gyro is not None and self.gyro.drive.dof in AXES:
+            problem = self._drive_amplitude_problem()
+            if problem:
+                problems.append((('gyro', 'drive', 'amplitude_setpoint'), problem))
         if problems:
             raise KeyPathError(problems)
         return self
+
+    def _drive_amplitude_problem(self) -> str:
+        """'' if the drive amplitude set-point stays clear of every electrode facing the
+        drive motion: below a third of the gap of one with a voltage (the parallel-plate
+        pull-in travel, physics.md section 1), below the contact gap of one without."""
+        drive = self.gyro.drive
+        live = {drive.source} | ({self.gyro.sense.bias_source}
+                                 if self.gyro.sense.dc_bias != 0.0 else set())
+        limits = [(e.gap / 3 if e.source in live else e.gap * (1 - self.contact_gap_fraction),
+                   e) for e in self.electrodes if FACE_GEOMETRY[e.face][0] == AXES[drive.dof]]
+        if not limits:
+            return ''
+        limit, e = min(limits, key=lambda item: item[0])
+        if drive.amplitude_setpoint < limit:
+            return ''
+        why = ('a third of its gap, the parallel-plate pull-in travel' if e.source in live
+               else 'its contact gap')
+        return (f'{drive.amplitude_setpoint:g} m reaches electrode {e.name!r} (gap {e.gap:g} '
+                f'm, facing the drive motion {drive.dof!r}): the amplitude must stay below '
+                f'{why}; allowed: (0, {limit:g}) m')
 
     def material(self, beam: Beam) -> Material:
         return self.materials[beam.material] if isinstance(beam.material, str) else beam.material

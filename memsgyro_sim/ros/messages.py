@@ -1,8 +1,8 @@
 """Conversion between the simulator's numbers and ROS 2 messages; topic names, types and QoS.
 
 No physics here: ``OutputMessages`` turns the rows of a ``GyroSamples`` chunk into the
-messages the gyro publishes (their CDR bytes), and the ``*_from_*`` helpers read command messages back into
-numpy vectors.  All values SI, all vectors in the sensor frame (``frame_id``).
+messages the gyro publishes (their CDR bytes), and the ``*_from_*`` helpers read command
+messages back into numpy vectors.  All values SI, all vectors in the sensor frame (``frame_id``).
 
 Covariance convention on ``imu/data_raw`` (REP 145, sensor_msgs/Imu comments):
 
@@ -127,9 +127,10 @@ class OutputMessages:
     """The per-sample output messages of the gyro node from ``GyroSamples``, as CDR bytes.
 
     Each topic's frame id, joint names and sequence lengths change only when ``frame_id``
-    is set, so its messages are encoded a chunk at a time from the sample arrays (``io.cdr.CdrLayout``,
-    with the fields in the .msg order of ``OUTPUT_TOPICS``' types); the bytes are what the
-    recorder writes and the publishers send (rclpy publishes bytes as they are).
+    is set, so its messages are encoded a chunk at a time from the sample arrays
+    (``io.cdr.CdrLayout``, with the fields in the .msg order of ``OUTPUT_TOPICS``' types);
+    the bytes are what the recorder writes and the publishers send (rclpy publishes bytes
+    as they are).
     """
 
     def __init__(self, frame_id: str, rate_axis: int, rate_variance: float,

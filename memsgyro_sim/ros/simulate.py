@@ -1,8 +1,9 @@
 """``memsgyro simulate ... --out RUN.mcap``: a gyro run recorded like gyro_node, without ROS.
 
 The commands are waveforms (``memsgyro_sim.sim.waveforms`` text forms) evaluated at the
-start of every output period (the run advances in one call from one change to the next); each change of value becomes a command message on the node's
-command topic (``frame/angular_velocity``, ``frame/linear_acceleration``, ``drive/voltage``,
+start of every output period (the run advances in one call from one change to the next);
+each change of value becomes a command message on the node's command topic
+(``frame/angular_velocity``, ``frame/linear_acceleration``, ``drive/voltage``,
 ``drive/bias``), recorded and applied through the same ``GyroRun`` the node uses, so the
 file has the node's topics, types, QoS and metadata, /diagnostics once per second of sim
 time, and stamps from sim time 0 = 0 ns.  Its ``parameters`` metadata is a gyro_node in

@@ -29,7 +29,7 @@ from scipy.constants import Boltzmann
 from scipy.linalg import expm
 
 from memsgyro_sim.analysis.equilibrium import RateJacobian, state_scales
-from memsgyro_sim.analysis.gyro_response import gyro_config, gyro_response
+from memsgyro_sim.analysis.gyro_response import check_drive_reachable, gyro_config, gyro_response
 from memsgyro_sim.analysis.noise_budget import budget_from_response
 from memsgyro_sim.model.assembly import DeviceModel
 from memsgyro_sim.model.device import Device, load_device
@@ -136,6 +136,8 @@ class GyroSimulator:
         self.model = DeviceModel.from_device(self.device)
         self.dyn = Dynamics(self.model)
         self.response = resp = gyro_response(self.dyn)
+        if self.drive_mode == 'closed_loop':
+            check_drive_reachable(resp, cfg)
         self.dof_names = DOF_NAMES
         self.rate_axis = resp.rate_axis
         self.full_scale = cfg.full_scale
