@@ -10,7 +10,7 @@ line to stderr and exits with status 2; a run that ends in pull-in exits with st
     memsgyro simulate [--device D] --duration S [--voltage SOURCE=WAVEFORM ...]
                       [--frame-rate WX WY WZ] [--dt S] --out FILE.npz|FILE.csv [--json]
     memsgyro simulate ... --out RUN.mcap   (gyro_node's topics, no ROS graph; ros/cli_commands.py)
-    memsgyro replay FILE.mcap [--rate X] [--clock [HZ]] [--topics T ...] [--loop]
+    memsgyro replay FILE.mcap [--rate X] [--clock [HZ]] [--topics T ...] [--loop] [--wait S]
     memsgyro decay [--device D] [--voltage V] [--json]
     memsgyro mdr [--device D] [--bandwidth HZ] [--sense-bias V] [--json]
                  [--sweep KEY [--span LOW HIGH] [--points N] [--plot FILE.png]]

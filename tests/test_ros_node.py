@@ -185,6 +185,24 @@ def test_fast_mode_waits_for_a_command_then_runs_publishing_clock(ctx):
     node.destroy_node()
 
 
+def test_fast_mode_waiting_repeats_clock_for_a_late_commander_and_idles(ctx):
+    """A commander on sim time that subscribes after the gyro started still gets /clock 0,
+    and waiting costs no core: a zero-period timer took all of the 0.5 s below."""
+    node = make_node(ctx, time_mode='fast', wait_for_command=True, duration=0.02)
+    probe = Probe(ctx, node)
+    cpu, end = time.process_time(), time.monotonic() + 0.5
+    probe.spin_until(lambda: time.monotonic() > end, what='0.5 s')
+    assert time.process_time() - cpu < 0.25
+    probe.subscribe('/clock', Clock)                  # joins after the start-up /clock
+    late = probe.wait_for('/clock', 1, timeout=2.0)
+    assert late[0].clock.sec == 0 and late[0].clock.nanosec == 0
+    assert node.run.samples == 0
+    probe.send('drive/bias', Float64(data=5.0))
+    probe.spin_until(lambda: node.done, what='the 0.02 s run')
+    probe.close()
+    node.destroy_node()
+
+
 def test_realtime_mode_stamps_with_the_wall_clock_and_reports_lag(ctx):
     before = time.time_ns()
     node = make_node(ctx, lag_warn=0.0)

@@ -255,6 +255,28 @@ def replay_into_fresh_node(path, out):
         node.destroy_node()
 
 
+def test_replay_waits_for_a_subscriber_on_every_topic(recorded):
+    """memsgyro replay's first message waits for discovery: without subscribers it waits the
+    whole timeout and names the topics; once they exist it stops waiting."""
+    import rclpy
+    from rosgraph_msgs.msg import Clock
+    with ros_context() as ctx:
+        node = rclpy.create_node('replayer', context=ctx)
+        player = Replayer(node, recorded, topics=COMMANDS[:2], clock_hz=100.0)
+        t = time.monotonic()
+        assert player.wait_for_subscribers(0.3) == sorted(COMMANDS[:2] + ['/clock'])
+        assert time.monotonic() - t >= 0.3
+        other = rclpy.create_node('subscribers', context=ctx)
+        for topic, cls in ((COMMANDS[0], Vector3Stamped), (COMMANDS[1], Vector3Stamped),
+                           ('/clock', Clock)):
+            other.create_subscription(cls, topic, lambda _: None, 10)
+        t = time.monotonic()
+        assert player.wait_for_subscribers(10.0) == []
+        assert time.monotonic() - t < 5.0
+        other.destroy_node()
+        node.destroy_node()
+
+
 def test_replayed_commands_reproduce_the_outputs_bit_for_bit(recorded, tmp_path):
     again = tmp_path / 'again.mcap'
     replay_into_fresh_node(recorded, again)
@@ -307,6 +329,21 @@ def test_recorder_failure_is_diagnosed_and_publishing_continues(tmp_path, record
         probe.close()
         node.close()
         node.destroy_node()
+
+
+def test_a_run_whose_recording_failed_exits_1_and_leaves_the_old_file(tmp_path, capsys):
+    """A second run onto an existing file (record_overwrite false) publishes but cannot
+    record: exit status 1, so that a script does not analyse the old file as this run's."""
+    from memsgyro_sim.ros import gyro_node
+    path = tmp_path / 'kept.mcap'
+    path.write_bytes(b'an older run')
+    argv = ['--ros-args', '-p', 'time_mode:=fast', '-p', 'duration:=0.01', '-p',
+            f'record:={path}']
+    assert gyro_node.main(argv) == 1
+    assert 'recording failed' in capsys.readouterr().err
+    assert path.read_bytes() == b'an older run'
+    path.unlink()
+    assert gyro_node.main(argv) == 0 and path.stat().st_size > 1000
 
 
 # ----------------------------------------------------------------------------- signals

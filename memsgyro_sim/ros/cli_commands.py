@@ -3,7 +3,7 @@
 Only argument definitions live here, so that building the parser imports nothing heavy;
 the work is in ``memsgyro_sim.ros.replay`` and ``memsgyro_sim.ros.simulate``.
 
-    memsgyro replay FILE.mcap [--rate X] [--clock [HZ]] [--topics T ...] [--loop]
+    memsgyro replay FILE.mcap [--rate X] [--clock [HZ]] [--topics T ...] [--loop] [--wait S]
     memsgyro simulate [--device D] --duration S [--frame-rate WX WY WZ]
                       [--linear-acceleration AX AY AZ] [--drive-voltage W] [--drive-bias W]
                       [--seed N] [--drive-mode M] [--output-rate HZ] [--bandwidth HZ]
@@ -35,12 +35,14 @@ def add_replay_arguments(p: argparse.ArgumentParser) -> None:
                         '100), and before each message at its log time')
     p.add_argument('--topics', nargs='+', metavar='T', help='replay only these topics')
     p.add_argument('--loop', action='store_true', help='start again after the end')
+    p.add_argument('--wait', type=float, default=5.0, metavar='S', help='wait up to S seconds '
+                   'for a subscriber on every topic before the first message (default 5)')
 
 
 def run_replay(args) -> int:
     from memsgyro_sim.ros.replay import replay
     return replay(args.file, rate=args.rate, clock_hz=args.clock, topics=args.topics,
-                  loop=args.loop)
+                  loop=args.loop, wait_s=args.wait)
 
 
 def add_simulate_mcap_arguments(p: argparse.ArgumentParser) -> None:

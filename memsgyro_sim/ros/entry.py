@@ -27,9 +27,10 @@ def spin_until_done(node: Node) -> None:
         rclpy.spin_once(node, timeout_sec=0.1)
 
 
-def run_node(name: str, make_node: Callable[[], Node], run: Callable[[Node], None],
+def run_node(name: str, make_node: Callable[[], Node], run: Callable[[Node], Optional[int]],
              args: Optional[List[str]] = None) -> int:
-    """``rclpy.init(args)``, ``node = make_node()``, ``run(node)``; return the exit status."""
+    """``rclpy.init(args)``, ``node = make_node()``, ``run(node)``; return the exit status:
+    what ``run`` returned (None: 0), 0 after a signal."""
     rclpy.init(args=args)
     try:
         node = make_node()
@@ -46,8 +47,9 @@ def run_node(name: str, make_node: Callable[[], Node], run: Callable[[Node], Non
             print(f'{name}: stopped during start-up', file=sys.stderr, flush=True)
             return 0
         raise
+    status = 0
     try:
-        run(node)
+        status = run(node) or 0
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception:
@@ -61,4 +63,4 @@ def run_node(name: str, make_node: Callable[[], Node], run: Callable[[Node], Non
             close()
         node.destroy_node()
         rclpy.try_shutdown()
-    return 0
+    return status

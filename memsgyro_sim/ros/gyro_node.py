@@ -18,6 +18,7 @@ in docs/ros-interface.md.  In short:
 """
 
 import math
+import sys
 import time
 from typing import List, Optional
 
@@ -45,6 +46,7 @@ TIME_MODES = ('realtime', 'fast', 'external')
 DRIVE_MODE_CHOICES = ('', 'closed_loop', 'open_loop', 'direct')
 _BIG = 1.0e9
 _MAX_STEP_S = 0.1  # realtime catch-up and external mode: sim time per advance call, at most
+_WAIT_CLOCK_PERIOD_S = 0.1  # fast mode waiting for its first command: /clock repeated this often
 
 SPECS = (
     ParameterSpec('device', 'midos_gyro', 'bundled device name or path to a device YAML',
@@ -154,8 +156,15 @@ class GyroNode(Node):
             if not math.isnan(p[name]):
                 self._set_point(name, p[name])
         if self.time_mode != 'external':
-            self.create_timer(self._chunk * self._period if self.time_mode == 'realtime'
-                              else 0.0, self._step, clock=self._steady)
+            self._step_timer = self.create_timer(
+                self._chunk * self._period if self.time_mode == 'realtime' else 0.0,
+                self._step, clock=self._steady)
+            if self.time_mode == 'fast' and not self._started:
+                # Waiting for the first command: no zero-period timer spinning a core, and
+                # /clock repeated, so that a commander on sim time started later gets it.
+                self._step_timer.cancel()
+                self._wait_timer = self.create_timer(_WAIT_CLOCK_PERIOD_S, self._waiting,
+                                                     clock=self._steady)
         self.create_timer(p['diagnostics_period'], self.publish_diagnostics, clock=self._steady)
         if self.time_mode == 'fast':
             self._run.start(0)
@@ -163,13 +172,18 @@ class GyroNode(Node):
         self.get_logger().info(
             f'{p["device"]} ({sim.drive_mode}), {1.0 / self._period:g} Hz, rate axis '
             f'{"xyz"[sim.rate_axis]}, time mode {self.time_mode}'
-            + (f', recording to {p["record"]}' if p['record'] else ''))
+            + (f', recording to {p["record"]}' if recording and not recording.error else ''))
 
     # --- construction ------------------------------------------------------------------------
 
     def _make_simulator(self, p):
+        from memsgyro_sim.jit import compiled
         from memsgyro_sim.model.device import DeviceError
         from memsgyro_sim.sim.gyro import GyroSimulator
+        if not compiled('sim.gyro_loop', 'gyro_loop'):
+            self.get_logger().info('compiling the simulation kernels (the first start after '
+                                   'an install or an update: about 2 min; later starts load '
+                                   'them from the cache)')
         try:
             return GyroSimulator(p['device'], seed=p['seed'],
                                  drive_mode=p['drive_mode'] or None,
@@ -266,8 +280,16 @@ class GyroNode(Node):
             if reason is not None:
                 self.get_logger().warning(f'{rel}: command rejected ({reason})',
                                           throttle_duration_sec=1.0)
-            self._started = True
+            if not self._started:
+                self._started = True
+                if self.time_mode == 'fast':
+                    self._wait_timer.cancel()
+                    self._step_timer.reset()
         return callback
+
+    def _waiting(self) -> None:
+        """Fast mode before the first command: /clock again at sim time 0."""
+        self._publish('/clock', clock_message(self._run.now_ns()))
 
     # --- time --------------------------------------------------------------------------------
 
@@ -368,9 +390,17 @@ class GyroNode(Node):
             self._run.close()
 
 
-def _run(node: GyroNode) -> None:
+def _run(node: GyroNode) -> int:
+    """Spin to the end; exit status 1 if the recording asked for failed (the run itself
+    went on publishing), so a script does not take an older file for this run's."""
     spin_until_done(node)
     node.publish_diagnostics()   # the final state, also into the recording
+    recording = node.run.recording
+    if recording is not None and recording.error:
+        print(f'gyro_node: error: recording failed: {recording.error}', file=sys.stderr,
+              flush=True)
+        return 1
+    return 0
 
 
 def main(args=None) -> int:

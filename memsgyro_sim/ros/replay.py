@@ -24,6 +24,7 @@ graph, up to DDS delivering a command after the ``/clock`` that follows it.
 import itertools
 from pathlib import Path
 import struct
+import sys
 import time
 from typing import Any, Iterator, Optional, Sequence, Tuple, Union
 
@@ -38,6 +39,7 @@ from memsgyro_sim.ros.recording import METADATA_NAME
 __all__ = ['CLOCK_TOPIC', 'Event', 'Replayer', 'replay']
 
 CLOCK_TOPIC = '/clock'
+DISCOVERY_SETTLE_S = 0.2     # after the publishers matched, for the subscribers' side
 
 Event = Tuple[int, str, Any]
 """(log time [ns], topic, message) in publishing order."""
@@ -125,10 +127,24 @@ class Replayer:
         if self.end_ns is not None:
             yield from clock_to(self.end_ns)
 
+    def unmatched(self) -> list:
+        """The topics (/clock included) whose publisher has no subscriber yet."""
+        pubs = dict(self._pubs, **({CLOCK_TOPIC: self._clock_pub} if self._clock_pub else {}))
+        return sorted(t for t, p in pubs.items() if p.get_subscription_count() == 0)
+
     def matched(self) -> bool:
         """True once every publisher (/clock included) has at least one subscriber."""
-        pubs = list(self._pubs.values()) + ([self._clock_pub] if self._clock_pub else [])
-        return all(p.get_subscription_count() > 0 for p in pubs)
+        return not self.unmatched()
+
+    def wait_for_subscribers(self, timeout_s: float, ok=lambda: True) -> list:
+        """Wait until every publisher has a subscriber, at most ``timeout_s``; return the
+        topics still without one.  Then a further DISCOVERY_SETTLE_S: a publisher that has
+        matched a subscriber is not yet always matched by it."""
+        end = time.monotonic() + timeout_s
+        while self.unmatched() and time.monotonic() < end and ok():
+            time.sleep(0.05)
+        time.sleep(DISCOVERY_SETTLE_S)
+        return self.unmatched()
 
     def publish(self, event: Event) -> None:
         _, topic, msg = event
@@ -155,11 +171,17 @@ class Replayer:
 
 
 def replay(path: Union[str, Path], rate: float = 1.0, clock_hz: Optional[float] = None,
-           topics: Optional[Sequence[str]] = None, loop: bool = False) -> int:
+           topics: Optional[Sequence[str]] = None, loop: bool = False,
+           wait_s: float = 5.0) -> int:
     """``memsgyro replay``: play ``path`` on a node named ``memsgyro_replay``; exit status.
 
-    A bad ``topics``, ``clock_hz`` or ``rate`` raises ``ValueError`` naming the option.
+    Playing starts once every topic has a subscriber, or after ``wait_s`` (the topics
+    without one are named on stderr): a message published before discovery is lost.
+    A bad ``topics``, ``clock_hz``, ``rate`` or ``wait_s`` raises ``ValueError`` naming the
+    option.
     """
+    if not (0 <= wait_s <= 3600):
+        raise ValueError(f'--wait must be in [0, 3600] s; got {wait_s}')
     import rclpy
     from memsgyro_sim.ros.entry import run_node
     players = []
@@ -174,8 +196,14 @@ def replay(path: Union[str, Path], rate: float = 1.0, clock_hz: Optional[float] 
         return node
 
     def run(node) -> None:
-        time.sleep(0.5)  # let subscribers discover the new publishers before the first message
-        count = players[0].play(rate, loop, ok=lambda: rclpy.ok(context=node.context))
+        def ok():
+            return rclpy.ok(context=node.context)
+
+        alone = players[0].wait_for_subscribers(wait_s, ok)
+        if alone:
+            print(f'memsgyro replay: no subscriber after {wait_s:g} s on {", ".join(alone)}; '
+                  'playing anyway', file=sys.stderr, flush=True)
+        count = players[0].play(rate, loop, ok=ok)
         print(f'memsgyro replay: {count} messages from {path}', flush=True)
 
     return run_node('memsgyro replay', make_node, run)
