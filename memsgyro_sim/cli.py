@@ -320,13 +320,17 @@ def cmd_simulate(args) -> int:
         waves[name] = parse_waveform(text)
     rate = tuple(parse_waveform(w) for w in (args.frame_rate or ('0', '0', '0')))
     inputs = Inputs(model.source_names, waves, frame_rate=rate)
-    if args.dt is None:
-        # The stepper propagates the linear structure exactly, so any dt is stable; 60
-        # steps per period of the lowest mode resolves the working modes (see decay.py).
-        fn, _ = model.undamped_modes()
-        dt = 1.0 / (60.0 * fn[fn > 0].min())
-    else:
-        dt = args.dt
+    # The stepper propagates the linear structure exactly, so any dt is stable; 60 steps
+    # per period of the lowest mode resolve the working modes (see decay.py), fewer than 8
+    # alias them (a 1 ms step on midos_gyro's 2 kHz drive moved z away from the electrode).
+    fn, _ = model.undamped_modes()
+    f_low = fn[fn > 0].min()
+    dt = 1.0 / (60.0 * f_low) if args.dt is None else args.dt
+    if dt > 1.0 / (8.0 * f_low):
+        raise UsageError(f'--dt must be at most 1/(8 f_1) = {1.0 / (8.0 * f_low):.4g} s, 8 '
+                         f'steps per period of the lowest mode ({f_low:.6g} Hz; the default '
+                         f'is 1/(60 f_1) = {1.0 / (60.0 * f_low):.4g} s), got {dt:g}')
+    _check_memory(args.duration / dt / args.sample_every, args)
     try:
         traj, pulled = LawsonRK4(dyn, dt).run(inputs, args.duration,
                                               sample_every=args.sample_every), None
@@ -352,6 +356,23 @@ def cmd_simulate(args) -> int:
         print_table(('state', 'max_abs', 'unit'),
                     [(n, float(v), u) for n, v, u in zip(names, peak, units)])
     return 0 if pulled is None else 1        # as the .mcap run: written, but pulled in
+
+
+def _check_memory(samples: float, args) -> None:
+    """Refuse a run whose kept samples (13 float64 each, held twice while written) would
+    take more than half of the free memory, naming the longest --duration that fits."""
+    try:
+        free = os.sysconf('SC_AVPHYS_PAGES') * os.sysconf('SC_PAGE_SIZE')
+    except (ValueError, OSError, AttributeError):    # not a system that says
+        return
+    need = (samples + 1) * 13 * 8 * 2
+    if need > free / 2:
+        longest = args.duration * free / 2 / need
+        raise UsageError(f'--duration {args.duration:g} s keeps {samples + 1:.3g} samples '
+                         f'({need / 1e9:.3g} GB), more than half the free memory '
+                         f'({free / 1e9:.3g} GB); allowed: --duration <= {longest:.3g} s at '
+                         f'this --dt and --sample-every {args.sample_every}, or a larger '
+                         '--sample-every')
 
 
 def _decay_table(result) -> None:

@@ -9,12 +9,14 @@ import sys
 import sysconfig
 from pathlib import Path
 
+from closed_forms import stiffness_and_inertia
 import numpy as np
 import pytest
+import yaml
 
 from memsgyro_sim.cli import TIMESERIES_WRITERS, main, print_table
 from memsgyro_sim.model.assembly import DeviceModel
-from memsgyro_sim.model.device import load_device
+from memsgyro_sim.model.device import device_yaml_text, load_device
 from memsgyro_sim.model.dynamics import Dynamics
 
 STATES = ['theta1', 'theta2', 'theta3', 'x', 'y', 'z']
@@ -136,6 +138,27 @@ def test_a_missing_input_file_is_bad_input(capsys, tmp_path):
     for command in ('analyze', 'replay'):
         code, _, err = run(capsys, command, str(tmp_path / 'none.mcap'))
         assert code == 2 and 'no such' in err and 'Traceback' not in err, command
+
+
+def test_a_step_that_aliases_the_lowest_mode_is_refused(capsys, tmp_path):
+    # midos_gyro's lowest mode is the drive, z (~2 kHz): a 1 ms step is half a step per
+    # period; 1/(8 f_1) is the largest allowed. f_1 against the guided-beam closed form.
+    k, inertia = stiffness_and_inertia(yaml.safe_load(device_yaml_text('midos_gyro')))
+    code, out, err = run(capsys, 'simulate', '--duration', '0.05', '--dt', '1e-3',
+                         '--out', str(tmp_path / 'b.npz'))
+    assert code == 2 and out == '' and '--dt must be at most 1/(8 f_1)' in err
+    f_1 = float(err.split('lowest mode (')[1].split(' Hz')[0])
+    assert f_1 == pytest.approx(math.sqrt(k['z'] / inertia['z']) / (2 * math.pi), rel=1e-3)
+    assert not (tmp_path / 'b.npz').exists()
+
+
+def test_a_run_larger_than_the_memory_is_refused_with_the_longest_that_fits(capsys, tmp_path):
+    code, out, err = run(capsys, 'simulate', '--duration', '1e6', '--out',
+                         str(tmp_path / 'x.npz'))
+    assert code == 2 and out == '' and 'more than half the free memory' in err
+    longest = float(err.split('--duration <= ')[1].split(' s')[0])
+    assert 0 < longest < 1e6
+    assert not (tmp_path / 'x.npz').exists()
 
 
 def test_unknown_output_suffix(capsys, tmp_path):
