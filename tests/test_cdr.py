@@ -22,6 +22,7 @@ from memsgyro_sim.sim.gyro import GyroSamples
 from sensor_msgs.msg import Imu, JointState
 
 DOF = ['theta1', 'theta2', 'theta3', 'x', 'y', 'z']
+FULL_SCALE = 1.0       # rad/s: random_samples' rates are standard normals, a third beyond
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 
 
@@ -67,7 +68,8 @@ def reference(s: GyroSamples, i: int, t_ns: int, frame_id: str, axis: int,
     imu.angular_velocity.x, imu.angular_velocity.y, imu.angular_velocity.z = w
     cov = [0.0] * 9
     for k in range(3):
-        cov[4 * k] = dead_var if (k != axis or s.pulled_in[i]) else rate_var
+        measured = k == axis and not s.pulled_in[i] and abs(s.rate[i]) <= FULL_SCALE
+        cov[4 * k] = rate_var if measured else dead_var
     imu.angular_velocity_covariance = cov
     imu.orientation_covariance = [-1.0] + [0.0] * 8          # REP 145: unreported
     imu.linear_acceleration_covariance = [-1.0] + [0.0] * 8
@@ -118,7 +120,7 @@ def test_output_messages_match_rclpy_and_rosbags(frame_id, axis):
     s = random_samples(n, seed=axis + len(frame_id))
     stamps = [int(t) for t in np.cumsum(np.full(n, 1_000_000)) + 3_999_000_000]
     rows = [0, 3, 4, 17, 39]
-    out = OutputMessages(frame_id, axis, 2.5e-7, 1.2e3, DOF)
+    out = OutputMessages(frame_id, axis, 2.5e-7, 1.2e3, DOF, FULL_SCALE)
     got = list(out.messages(s, stamps, rows))
     assert [t for t, _ in got] == [stamps[i] for i in rows]
     for (t_ns, group), i in zip(got, rows):
@@ -143,6 +145,16 @@ def test_frame_id_set_at_run_time_is_in_the_next_messages():
         msg = deserialize_message(data, OUTPUT_TOPICS[topic])
         assert msg.header.frame_id == 'a_longer_frame', topic
         assert msg.header.stamp.nanosec == 5
+
+
+def test_a_rate_beyond_full_scale_carries_the_unmeasured_variance():
+    s = random_samples(3, 1)
+    s.rate[:] = [0.5, -2.0, 1.0]
+    s.pulled_in[:] = False
+    out = OutputMessages('imu_link', 2, 2.5e-7, 1.2e3, DOF, FULL_SCALE)
+    covariance = [deserialize_message(dict(group)['imu/data_raw'], Imu)
+                  .angular_velocity_covariance[8] for _, group in out.messages(s, [1, 2, 3])]
+    assert covariance == [2.5e-7, 1.2e3, 2.5e-7]       # |rate| <= full scale is measured
 
 
 def test_no_rows_no_messages():

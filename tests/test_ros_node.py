@@ -203,6 +203,29 @@ def test_fast_mode_waiting_repeats_clock_for_a_late_commander_and_idles(ctx):
     node.destroy_node()
 
 
+def test_a_rate_beyond_full_scale_is_published_unmeasured_and_diagnosed(ctx):
+    """midos_gyro's full scale is 10 rad/s: a 30 rad/s rate (within the 100 rad/s the node
+    accepts) is measured, ~30, but its samples carry the unmeasured variance."""
+    node = make_node(ctx, time_mode='external', noise=False)
+    probe = Probe(ctx, node)
+    probe.subscribe('imu/data_raw', Imu)
+    sim = node.run.sim
+    probe.clock(T0)
+    probe.send('frame/angular_velocity', vec(30.0))
+    for k in range(1, 4):
+        probe.clock(T0 + k * 100 * MS)       # past the 0.15 s lock and the filter's settling
+    last = probe.wait_for('imu/data_raw', 300)[-1]
+    assert last.angular_velocity.x == pytest.approx(30.0, rel=0.02)
+    assert last.angular_velocity_covariance[0] == sim.max_frame_rate ** 2
+    first = probe.got['imu/data_raw'][0]
+    assert first.angular_velocity_covariance[0] == sim.rate_variance    # still within
+    st, values = status(node.publish_diagnostics(), 'simulation')
+    assert st.level == DiagnosticStatus.WARN and 'beyond the full scale of +-10' in st.message
+    assert 0 < int(values['samples beyond full scale']) < 300
+    probe.close()
+    node.destroy_node()
+
+
 def test_realtime_mode_stamps_with_the_wall_clock_and_reports_lag(ctx):
     before = time.time_ns()
     node = make_node(ctx, lag_warn=0.0)
@@ -299,6 +322,9 @@ def test_runtime_parameter_changes_are_validated(ctx):
                               Parameter('frame_id', value='gyro0')])
     assert all(r.successful for r in ok)
     assert sim.commands['drive_voltage'] == 3.0
+    # A limit below the set-point now in force would leave it applied above the limit.
+    assert 'below the drive voltage set-point 3.0 V' in rejected(max_voltage=0.5)
+    assert node.set_parameters([Parameter('max_voltage', value=3.0)])[0].successful
     # specific force = frame acceleration (0, at rest) - gravity
     assert list(sim.commands['specific_force']) == [0.0, 0.0, 1.0]
     probe.clock(T0)

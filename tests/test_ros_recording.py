@@ -346,6 +346,14 @@ def test_a_run_whose_recording_failed_exits_1_and_leaves_the_old_file(tmp_path, 
     assert gyro_node.main(argv) == 0 and path.stat().st_size > 1000
 
 
+def test_a_list_rcl_cannot_parse_is_one_line_and_status_2(capsys):
+    from memsgyro_sim.ros import gyro_node
+    assert gyro_node.main(['--ros-args', '-p', 'gravity:=[0,0,-9.8]']) == 2
+    err = capsys.readouterr().err
+    assert "gyro_node: error: failed to initialize rcl: Couldn't parse" in err
+    assert 'Traceback' not in err and '[0.0, 0.0, -9.8]' in err
+
+
 # ----------------------------------------------------------------------------- signals
 
 def _start_node(path):

@@ -6,12 +6,15 @@
 name.  Levels:
 
 - ``simulation``: ERROR if the simulator produced non-finite outputs (those samples are
-  not published); WARN if real-time mode lags the wall clock by more than
+  not published); WARN while the measured rate lies beyond the full scale (those samples
+  carry the unmeasured variance), or if real-time mode lags the wall clock by more than
   ``lag_warn`` seconds; OK otherwise.  Values: time mode, sim time, real-time factor (sim
-  seconds per wall second spent in ``advance``), lag, samples, clock re-anchors.
+  seconds per wall second spent in ``advance``), lag, samples, clock re-anchors, samples
+  beyond full scale.
 - ``drive``: WARN while the drive loop is not locked; values amplitude, frequency, AGC voltage.
-- ``pull-in``: ERROR while the proof mass touches an electrode (its state is held; outputs
-  keep coming); values min gap fraction, pull-in events.
+- ``pull-in``: ERROR while the proof mass touches an electrode (latched; its state is held at
+  the last step before the contact; outputs keep coming); values min gap fraction, pull-in
+  events.
 - ``commands``: WARN when commands were rejected since the last report or the frame command
   stream is stale (timeout policy); values the accepted / rejected counts per topic.
 - ``recorder``: ERROR when the MCAP file cannot be written (the node keeps publishing); OK
@@ -51,6 +54,10 @@ class GyroHealth:
     lag_warn: float
     non_finite_samples: int
     clock_reanchors: int
+    full_scale: float
+    over_range_samples: int
+    """Samples whose rate lay beyond +-full_scale (published with the unmeasured variance)."""
+    over_range_now: bool
     drive_locked: bool
     drive_amplitude: float
     drive_frequency: float
@@ -92,11 +99,16 @@ def _simulation(h: GyroHealth) -> DiagnosticStatus:
     values = {'time mode': h.time_mode, 'sim time [s]': h.sim_time, 'samples': h.samples,
               'real-time factor': h.real_time_factor, 'lag [s]': h.lag,
               'non-finite samples': h.non_finite_samples,
-              'clock re-anchors': h.clock_reanchors}
+              'clock re-anchors': h.clock_reanchors,
+              'samples beyond full scale': h.over_range_samples}
     if h.non_finite_samples:
         return _status(h, 'simulation', DiagnosticStatus.ERROR,
                        f'{h.non_finite_samples} non-finite output samples (not published)',
                        values)
+    if h.over_range_now:
+        return _status(h, 'simulation', DiagnosticStatus.WARN,
+                       f'rate beyond the full scale of +-{h.full_scale:g} rad/s (published '
+                       'with the unmeasured variance)', values)
     if h.time_mode == 'realtime' and h.lag > h.lag_warn:
         return _status(h, 'simulation', DiagnosticStatus.WARN,
                        f'behind the wall clock by {h.lag:.3g} s (real-time factor '
@@ -117,7 +129,9 @@ def _pull_in(h: GyroHealth) -> DiagnosticStatus:
               'pull-in events': h.pull_in_events}
     if h.pulled_in:
         return _status(h, 'pull-in', DiagnosticStatus.ERROR,
-                       'proof mass in contact with an electrode (state held)', values)
+                       'proof mass in contact with an electrode: latched until restart; the '
+                       'state, and its min gap fraction, held at the last step before the '
+                       'contact', values)
     return _status(h, 'pull-in', DiagnosticStatus.OK, 'free', values)
 
 

@@ -4,9 +4,9 @@ In Jazzy both SIGINT and SIGTERM make rclpy raise ``ExternalShutdownException`` 
 ``KeyboardInterrupt``) out of the spin; either ends the run normally, and the node's
 ``close()`` (if it has one: the gyro finishes its MCAP file there) runs in ``finally``; an
 error a callback raises because the context shut down under it is part of that ending.
-A ``ParameterError`` while building the node is one line on stderr and exit status 2; a
-signal while building it ends the run there (exit status 0), the node having finished
-whatever it had opened.
+A ``ParameterError`` while building the node, or a ``--ros-args`` rule rcl cannot parse,
+is one line on stderr and exit status 2; a signal while building it ends the run there
+(exit status 0), the node having finished whatever it had opened.
 """
 
 import sys
@@ -14,6 +14,7 @@ from typing import Callable, List, Optional
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 
 from memsgyro_sim.ros.parameters import ParameterError
@@ -30,8 +31,15 @@ def spin_until_done(node: Node) -> None:
 def run_node(name: str, make_node: Callable[[], Node], run: Callable[[Node], Optional[int]],
              args: Optional[List[str]] = None) -> int:
     """``rclpy.init(args)``, ``node = make_node()``, ``run(node)``; return the exit status:
-    what ``run`` returned (None: 0), 0 after a signal."""
-    rclpy.init(args=args)
+    what ``run`` returned (None: 0), 0 after a signal, 2 for arguments rcl cannot parse."""
+    try:
+        rclpy.init(args=args)
+    except _rclpy.RCLError as exc:
+        text = str(exc).split(', at /')[0]               # rcl appends its source lines
+        if 'Sequence should be of same type' in text:
+            text += ' (a list takes one type: write [0.0, 0.0, -9.8], not [0, 0, -9.8])'
+        print(f'{name}: error: {text}', file=sys.stderr, flush=True)
+        return 2
     try:
         node = make_node()
     except ParameterError as exc:

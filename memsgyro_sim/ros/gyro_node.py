@@ -229,7 +229,19 @@ class GyroNode(Node):
                 reason = "parameter 'frame_id' must be a non-empty string"
             elif param.name in ('drive_voltage', 'drive_bias') and self._run is not None:
                 reason = self._set_point_problem(param.name, param.value)
+            elif param.name == 'max_voltage' and self._run is not None:
+                reason = self._limit_problem(param.value)
         return SetParametersResult(successful=reason is None, reason=reason or '')
+
+    def _limit_problem(self, limit: float) -> Optional[str]:
+        """A max_voltage below a set-point commanded earlier (still applied) is refused."""
+        gate = self._run.gate
+        for name, value in (('drive voltage', gate.drive_voltage),
+                            ('drive bias', gate.drive_bias)):
+            if value is not None and abs(value) > limit:
+                return (f"parameter 'max_voltage' {limit!r} V is below the {name} set-point "
+                        f'{value!r} V in force; lower the set-point first')
+        return None
 
     def _apply(self, params: List[Parameter]) -> None:
         run = self._run
@@ -351,9 +363,8 @@ class GyroNode(Node):
                                     'published', throttle_duration_sec=1.0)
         if run.pulled_in and not pulled:
             self.get_logger().error('pull-in: the proof mass touches an electrode; its state '
-                                    'is held')
-        elif pulled and not run.pulled_in:
-            self.get_logger().info('pull-in released')
+                                    'is held at the last step before the contact, until '
+                                    'the node restarts')
         self._log_recorder_error()
         if duration > 0 and run.sim.t >= duration - 0.5 * self._period:
             self.done = True

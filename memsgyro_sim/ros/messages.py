@@ -17,7 +17,9 @@ Covariance convention on ``imu/data_raw`` (REP 145, sensor_msgs/Imu comments):
   gives them no weight, and they never read as an exact zero rate with zero variance.
   Off-diagonal terms are 0 (the channels are independent). Once the proof mass has pulled
   in, the sensitive axis measures nothing either: from that sample on it carries
-  ``unmeasured_variance`` too (the fault itself is on ``/diagnostics``).
+  ``unmeasured_variance`` too (the fault itself is on ``/diagnostics``). So does a sample
+  whose rate lies beyond the device's ``gyro.full_scale`` (``full_scale``): the rate is
+  published as measured, but outside the rated range its noise figure does not hold.
 
 ``rate`` and ``quadrature`` (Vector3Stamped, no covariance field) carry NaN on the two
 unmeasured axes for the same reason: a NaN says "not measured", a 0.0 would say "no rotation".
@@ -134,8 +136,10 @@ class OutputMessages:
     """
 
     def __init__(self, frame_id: str, rate_axis: int, rate_variance: float,
-                 unmeasured_variance: float, dof_names: Sequence[str]) -> None:
+                 unmeasured_variance: float, dof_names: Sequence[str],
+                 full_scale: float = np.inf) -> None:
         self.rate_axis = int(rate_axis)
+        self.full_scale = float(full_scale)
         self.dof_names = list(dof_names)
         cov = np.diag([float(unmeasured_variance)] * 3)
         self._dead_covariance = cov.flatten()                    # after pull-in (a copy)
@@ -191,7 +195,7 @@ class OutputMessages:
         rate = np.asarray(samples.rate)[rows]
         w = np.zeros((n, 3))
         w[:, self.rate_axis] = rate
-        pulled = np.asarray(samples.pulled_in)[rows]
+        unmeasured = np.asarray(samples.pulled_in)[rows] | (np.abs(rate) > self.full_scale)
         one_axis = np.full((n, 3), np.nan)
         one_axis[:, self.rate_axis] = rate
         quadrature = np.full((n, 3), np.nan)
@@ -204,7 +208,7 @@ class OutputMessages:
                                  np.where(samples.locked, 1.0, 0.0)])[rows]
         values = {
             'imu/data_raw': {'angular_velocity': w, 'angular_velocity_covariance': np.where(
-                pulled[:, None], self._dead_covariance, self._angular_covariance)},
+                unmeasured[:, None], self._dead_covariance, self._angular_covariance)},
             'rate': {'vector': one_axis},
             'quadrature': {'vector': quadrature},
             'truth/angular_velocity': {'vector': np.asarray(samples.truth)[rows]},

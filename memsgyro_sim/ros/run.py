@@ -50,18 +50,19 @@ class GyroRun:
             signed_drive_voltage=sim.drive_mode == 'direct')
         # Unmeasured axes: the square of the largest frame rate accepted (messages.py).
         self.out = OutputMessages(frame_id, sim.rate_axis, sim.rate_variance,
-                                  sim.max_frame_rate ** 2, sim.dof_names)
+                                  sim.max_frame_rate ** 2, sim.dof_names, sim.full_scale)
         self.recording = recording
         self.start_ns: Optional[int] = None
         self._pre_start: List[Tuple[str, Any]] = []
         self.samples = 0
         self.non_finite = 0
+        self.over_range = 0             # samples with |rate| beyond the full scale
         self.pull_in_events = 0
         self.pulled_in = False
         self.advance_wall = 0.0
         self._rejected_reported = 0
         self._last: Dict[str, Any] = {'locked': False, 'amplitude': 0.0, 'frequency': 0.0,
-                                      'agc': 0.0, 'gap': 1.0}
+                                      'agc': 0.0, 'gap': 1.0, 'over range': False}
         self._handlers = {
             'frame/angular_velocity': lambda m, t: self.gate.frame_rate_command(
                 vector_from_vector3(m.vector), t),
@@ -128,6 +129,8 @@ class GyroRun:
         finite = (np.isfinite(samples.rate) & np.isfinite(samples.quadrature)
                   & np.all(np.isfinite(samples.position), axis=1))
         self.non_finite += int(n - np.count_nonzero(finite))
+        beyond = np.abs(samples.rate) > self.sim.full_scale
+        self.over_range += int(np.count_nonzero(beyond))
         emit(self.out.messages(samples, stamps, np.flatnonzero(finite)), self.recording, publish)
         pulled = bool(self.sim.pulled_in)
         self.pull_in_events += int(pulled and not self.pulled_in)
@@ -136,7 +139,8 @@ class GyroRun:
                       'amplitude': float(samples.drive_amplitude[-1]),
                       'frequency': float(samples.drive_frequency[-1]),
                       'agc': float(samples.agc_voltage[-1]),
-                      'gap': float(np.min(samples.min_gap_fraction))}
+                      'gap': float(np.min(samples.min_gap_fraction)),
+                      'over range': bool(beyond[-1]) if n else self._last['over range']}
         self.gate.check_timeout(self.sim.t)
         return samples
 
@@ -158,6 +162,8 @@ class GyroRun:
             time_mode=time_mode, sim_time=float(self.sim.t), samples=self.samples,
             real_time_factor=self.real_time_factor, lag=lag, lag_warn=lag_warn,
             non_finite_samples=self.non_finite, clock_reanchors=clock_reanchors,
+            full_scale=float(self.sim.full_scale), over_range_samples=self.over_range,
+            over_range_now=last['over range'],
             drive_locked=last['locked'], drive_amplitude=last['amplitude'],
             drive_frequency=last['frequency'], agc_voltage=last['agc'],
             pulled_in=self.pulled_in, pull_in_events=self.pull_in_events,
