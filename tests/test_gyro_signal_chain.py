@@ -12,11 +12,15 @@ import math
 
 import numpy as np
 import pytest
+from scipy.integrate import quad
 import yaml
 
 from closed_forms import stiffness_and_inertia
+from memsgyro_sim.analysis.gyro_response import gyro_response
 from memsgyro_sim.analysis.noise_budget import noise_budget
+from memsgyro_sim.model.assembly import DeviceModel
 from memsgyro_sim.model.device import device_from_dict, device_yaml_text
+from memsgyro_sim.model.dynamics import Dynamics
 from memsgyro_sim.sim.gyro import GyroSimulator
 
 EPS0 = 8.8541878128e-12          # F/m, CODATA 2018
@@ -282,3 +286,51 @@ def test_a_set_point_the_supply_cannot_reach_is_refused_with_the_reachable_ampli
     sim = GyroSimulator(dev, noise=False, drive_mode='open_loop')
     amp = sim.run(0.06).drive_amplitude[-10:]
     assert np.mean(amp) == pytest.approx(reachable, rel=0.05)
+
+
+def _two_dof_response_ratio(f_hz, f_d, f_s, q_s):
+    """SF(f) / SF(0) of an ideal 2-DOF gyro (physics.md section 5) for a rate modulated at
+    f: the Coriolis input at w_d +- w_m through H(w) = 1 / (w_s^2 - w^2 + j w w_s / Q_s),
+    demodulated at the phase of H(w_d): |H(w+) H*(w_d) + H*(w-) H(w_d)| / (2 |H(w_d)|^2)."""
+    w_d, w_s, w_m = 2 * math.pi * f_d, 2 * math.pi * f_s, 2 * math.pi * f_hz
+
+    def h(w):
+        return 1.0 / (w_s ** 2 - w ** 2 + 1j * w * w_s / q_s)
+    num = h(w_d + w_m) * np.conj(h(w_d)) + np.conj(h(w_d - w_m)) * h(w_d)
+    return abs(num) / (2 * abs(h(w_d)) ** 2)
+
+
+@pytest.mark.parametrize('sense_bias, bw', [(None, 10.0), (None, 400.0), (36.25, 10.0)])
+def test_mdr_integrates_the_readout_over_the_rate_response(sense_bias, bw):
+    """Readout noise is flat while the rate response varies over the band: the MDR is
+    sqrt(int_0^BW n(0)^2 (SF(0) / SF(f))^2 df), against the 2-DOF closed form with the
+    model's mode frequencies and Q (integrated here by scipy's adaptive quad). Mode-split
+    (1255 Hz) the 10 Hz MDR is n(0) sqrt(BW) to 1e-4, at 400 Hz a few % below it (the upper
+    sideband nears the sense resonance, so the response rises); matched
+    to 0.2 Hz (sense bias 36.25 V), the response falls beyond f_s / 2 Q_s ~ 1e-4 Hz and the
+    10 Hz MDR is ~1100 times n(0) sqrt(BW). Tolerance 1 % (0.2 % seen, matched): the 12-DOF
+    model's other modes and its phase of the Coriolis input, which the 2-DOF form leaves out,
+    and the budget's 400-point trapezoid."""
+    data = midos_data()
+    data['gyro']['noise'] = {'thermomechanical': False}       # the readout alone
+    dev = device_from_dict(data)
+    nb = noise_budget(dev, bw, sense_bias=sense_bias)
+    resp = gyro_response(Dynamics(DeviceModel.from_device(dev)), sense_bias=sense_bias)
+
+    def ratio(f):
+        return _two_dof_response_ratio(f, resp.drive_frequency, resp.sense_mode_frequency,
+                                       resp.sense_q) ** -2
+
+    f_bw = resp.sense_mode_frequency / (2 * resp.sense_q)
+    edges = [0.0] + [e for e in np.geomspace(f_bw, bw, 40) if e < bw] + [bw]
+    integral = sum(quad(ratio, a, b, limit=200)[0] for a, b in zip(edges, edges[1:]))
+    n0 = nb.contributions['readout']
+    expected = n0 * math.sqrt(integral)
+    assert nb.band_mdr['readout'] == pytest.approx(expected, rel=0.01)
+    flat = n0 * math.sqrt(bw)
+    if sense_bias is None and bw == 10.0:
+        assert nb.mdr_rad_s == pytest.approx(flat, rel=1e-4)
+    elif sense_bias is None:
+        assert 0.9 < nb.mdr_rad_s / flat < 0.999     # the response rises toward the split
+    else:
+        assert nb.mdr_rad_s / flat > 30

@@ -30,7 +30,10 @@ def test_mdr_json_keys_bandwidth_law_and_shares(capsys):
     for key in ('scale_factor', 'rate_noise_density_rad_s_rthz', 'arw_deg_rth', 'mdr_rad_s',
                 'bandwidth_hz', 'contributions'):
         assert key in a
-    assert b['mdr_rad_s'] / a['mdr_rad_s'] == pytest.approx(math.sqrt(10), rel=1e-12)
+    # sqrt(BW) is the flat-density limit: toward the 1255 Hz mode split the rate response
+    # rises by ~(f / split)^2 (0.6 % at 100 Hz), so the 100 Hz MDR sits a little below it.
+    assert b['mdr_rad_s'] / a['mdr_rad_s'] == pytest.approx(math.sqrt(10), rel=0.005)
+    assert b['mdr_rad_s'] / a['mdr_rad_s'] < math.sqrt(10)
     n = a['rate_noise_density_rad_s_rthz']
     assert a['arw_deg_rth'] == pytest.approx(n / math.sqrt(2) * 180 / math.pi * 60, rel=1e-12)
     assert sum(c['share'] for c in a['contributions']) == pytest.approx(1.0, rel=1e-12)

@@ -54,6 +54,7 @@ class GyroResponse:
     sense_mode_frequency: float  # Hz, the same for the sense DOF
     drive_q: float
     sense_q: float
+    coriolis_input: np.ndarray  # (12,) d(dy/dt) per rad/s at the lock (phasor per m of drive)
 
     @property
     def omega(self) -> float:
@@ -66,6 +67,28 @@ class GyroResponse:
     def scale_factor(self, amplitude: float) -> float:
         """Sense amplitude [m] per rad/s at drive amplitude `amplitude` [m]."""
         return abs(self.sense_phasor) * amplitude
+
+    def sense_rows(self, w: np.ndarray) -> np.ndarray:
+        """(len(w), 12): e_s H(w), the sense coordinate's response to each state input."""
+        e = np.zeros(12)
+        e[self.sense_index] = 1.0
+        A = 1j * np.asarray(w, float)[:, None, None] * np.eye(12) - self.J
+        rhs = np.broadcast_to(e, (len(w), 12))[..., None]
+        return np.linalg.solve(np.swapaxes(A, 1, 2), rhs)[..., 0]
+
+    def rate_response(self, f_hz: np.ndarray, amplitude: float) -> np.ndarray:
+        """|demodulated rate output| [m] per rad/s of a rate modulated at f_hz (baseband).
+
+        The rate W cos(w_m t) times the drive motion puts the Coriolis input c at
+        w_d +- w_m, each at half amplitude; the demodulator 2 LPF(y Re(R e^{j phi})) takes
+        (S(w_d + w_m) R* + conj(S(w_d - w_m)) R) / 2 back to w_m, S(w) = e_s H(w) c, R the
+        unit phasor of S(w_d): X |S(w_d)| at w_m = 0, the scale factor.
+        """
+        w_m = 2 * np.pi * np.asarray(f_hz, float)
+        up = self.sense_rows(self.omega + w_m) @ self.coriolis_input
+        down = self.sense_rows(self.omega - w_m) @ self.coriolis_input
+        r = self.demod_phasor
+        return amplitude * np.abs(up * np.conj(r) + np.conj(down) * r) / 2
 
     @property
     def demod_phasor(self) -> complex:
@@ -171,7 +194,7 @@ def gyro_response(dyn: Dynamics, drive_bias=None, sense_bias=None) -> GyroRespon
     sense = np.linalg.solve(1j * w_lock * np.eye(12) - J, c)[i_s]
     return GyroResponse(y_eq, volts, J, b, i_d, i_s, ax, w_lock / (2 * np.pi),
                         float(abs(drive_phasor(w_lock))), float(tau), complex(sense),
-                        complex(quad), md.frequency_hz, ms.frequency_hz, md.q, ms.q)
+                        complex(quad), md.frequency_hz, ms.frequency_hz, md.q, ms.q, c)
 
 
 def check_drive_reachable(resp: GyroResponse, cfg: GyroConfig) -> None:

@@ -6,7 +6,12 @@ rate density through the single-phase synchronous demodulator I = 2 LPF(y r_I): 
 baseband PSD of I is 2 S_s (noise from f_d + f and f_d - f adds; the quadrature half is
 rejected, Leland 2005, IEEE Sensors J. 5(3):493), so n_rate = sqrt(2 S_s) / SF. The ARW is
 N = n_rate / sqrt(2) (IEEE Std 952-1997 uses two-sided densities; Allan deviation at
-tau = 1 s) and MDR = n_rate sqrt(BW) (physics.md section 5).
+tau = 1 s). The MDR in a bandwidth BW is sqrt(int_0^BW n_rate(f)^2 df) (physics.md section
+5: n_rate sqrt(BW) for a flat density), with n_rate(f) the density at baseband frequency f:
+the noise at f_d + f and f_d - f, S_s(f_d + f) + S_s(f_d - f), over the rate response at f
+(`GyroResponse.rate_response`). Mode-split, n_rate(f) is flat over a BW well below the
+split; near mode matching the rate response falls beyond the sense mode's half-bandwidth
+f_s / 2 Q_s while the readout noise does not, and the MDR grows accordingly.
 
 Sources:
 - thermomechanical, per damper i: one-sided force PSD 4 k_B T C_i (the fluctuation-
@@ -31,6 +36,7 @@ from memsgyro_sim.model.device import Device, load_device
 from memsgyro_sim.model.dynamics import Dynamics
 
 RAD_S_TO_DEG_H = 180.0 / np.pi * 3600.0
+BAND_POINTS = 400             # baseband frequencies of the MDR's integral over the bandwidth
 
 
 def arw_deg_rth(density_one_sided: float) -> float:
@@ -47,6 +53,7 @@ class NoiseBudget:
     rate_noise_density_rad_s_rthz: float
     bandwidth_hz: float
     contributions: dict[str, float] = field(default_factory=dict)  # source -> density
+    band_mdr: dict[str, float] = field(default_factory=dict)       # source -> MDR in BW
     drive_frequency_hz: float = 0.0
     sense_frequency_hz: float = 0.0
     drive_amplitude_m: float = 0.0
@@ -58,7 +65,8 @@ class NoiseBudget:
 
     @property
     def mdr_rad_s(self) -> float:
-        return self.rate_noise_density_rad_s_rthz * np.sqrt(self.bandwidth_hz)
+        """Minimum detectable rate in the bandwidth: the sources' band MDRs in quadrature."""
+        return float(np.sqrt(sum(m * m for m in self.band_mdr.values())))
 
     def to_dict(self) -> dict:
         total = self.rate_noise_density_rad_s_rthz ** 2
@@ -77,7 +85,7 @@ class NoiseBudget:
             'quadrature_rad_s': self.quadrature_rad_s,
             'contributions': [
                 {'source': name, 'rate_noise_density_rad_s_rthz': n,
-                 'arw_deg_rth': arw_deg_rth(n), 'mdr_rad_s': n * np.sqrt(self.bandwidth_hz),
+                 'arw_deg_rth': arw_deg_rth(n), 'mdr_rad_s': self.band_mdr[name],
                  'share': (n * n / total) if total > 0 else 0.0}
                 for name, n in self.contributions.items()],
         }
@@ -104,24 +112,36 @@ def budget_from_response(dyn: Dynamics, resp: GyroResponse, bandwidth_hz: float,
     model: DeviceModel = dyn.model
     amplitude = cfg.drive.amplitude_setpoint
     sf = resp.scale_factor(amplitude)
-    h_s = resp.transfer(resp.omega)[resp.sense_index]
+    # Baseband frequencies 0 .. BW, geometric from 1e-9 BW: near mode matching the rate
+    # response turns at f_s / 2 Q_s (1e-4 Hz for midos_gyro), and the trapezoid rule on
+    # this grid integrates the resulting f^2 growth of the density to ~1e-4.
+    f = np.r_[0.0, np.geomspace(1e-9 * bandwidth_hz, bandwidth_hz, BAND_POINTS)]
+    w = 2 * np.pi * f
+    h = resp.sense_rows(np.r_[resp.omega + w, resp.omega - w])      # upper, lower sideband
     kT = Boltzmann * model.device.environment.temperature
-    psd = {}
+    psd = {}                                                         # source -> (2 n_f,)
     if thermomechanical:
         B = element_input_maps(dyn, resp.y_eq, resp.volts)
         for name, Bi, Ci in zip(model.element_names, B, model.el_C):
             if np.any(Ci):
-                g = h_s @ Bi
-                psd[f'thermomechanical/{name}'] = float((g @ (4 * kT * Ci) @ g.conj()).real)
+                g = h @ Bi
+                psd[f'thermomechanical/{name}'] = np.einsum(
+                    'wi,ij,wj->w', g, 4 * kT * Ci, g.conj()).real
     if readout:
-        psd['readout'] = cfg.sense.pickoff.displacement_noise ** 2
+        psd['readout'] = np.full(2 * f.size, cfg.sense.pickoff.displacement_noise ** 2)
     if drive_voltage:
-        psd['drive_voltage'] = float(abs(h_s @ resp.b_drive) ** 2
-                                     * cfg.noise.drive_voltage_density ** 2)
-    density = {k: float(np.sqrt(2 * max(v, 0.0)) / sf) for k, v in psd.items()}
+        psd['drive_voltage'] = (np.abs(h @ resp.b_drive) ** 2
+                                * cfg.noise.drive_voltage_density ** 2)
+    response = resp.rate_response(f, amplitude)
+    density, band_mdr = {}, {}
+    for k, v in psd.items():
+        v = np.maximum(v, 0.0)
+        n2 = (v[:f.size] + v[f.size:]) / response ** 2               # n_rate(f)^2
+        density[k] = float(np.sqrt(n2[0]))
+        band_mdr[k] = float(np.sqrt(np.trapezoid(n2, f)))
     total = float(np.sqrt(sum(d * d for d in density.values())))
     return NoiseBudget(sf, sf * cfg.sense.pickoff.gain, total, bandwidth_hz, density,
-                       resp.drive_frequency, resp.sense_mode_frequency, amplitude,
+                       band_mdr, resp.drive_frequency, resp.sense_mode_frequency, amplitude,
                        resp.quadrature_rate)
 
 

@@ -196,7 +196,7 @@ def _modes(ctx: PointContext) -> dict:
     ('scale_factor', 'm/(rad/s)', 'sense amplitude per rad/s at the drive set-point'),
     ('rate_noise_density_rad_s_rthz', 'rad/s/sqrt(Hz)', 'one-sided rate noise density'),
     ('arw_deg_rth', 'deg/sqrt(h)', 'angle random walk N (IEEE 952, two-sided)'),
-    ('mdr_rad_s', 'rad/s', 'minimum detectable rate: density x sqrt(--bandwidth)'),
+    ('mdr_rad_s', 'rad/s', 'minimum detectable rate in --bandwidth (docs/noise.md)'),
 ])
 def _noise_budget(ctx: PointContext) -> dict:
     """analysis/noise_budget.py at the checked operating point (conventions: docs/noise.md)."""
