@@ -105,6 +105,13 @@ def test_key_path_change_errors(data):
         get_value(set_value(data, 'beams.0.width', 1e-6, 'add'), 'beams.*.width')
 
 
+def test_a_key_that_holds_no_number_is_refused_before_any_point(data):
+    for item in ('name=1,2', 'gyro.drive.mode=1,2', 'squeeze_films.0.rarefaction=0,1'):
+        with pytest.raises(BadKeyPath, match='not a number; a sweep sets numbers'):
+            SweepSpec((parse_param(item),)).check(data)
+    SweepSpec((parse_param('gyro.drive.frequency=1900,2000'),)).check(data)   # None: unset
+
+
 # --- RANGE syntax and seeds -------------------------------------------------------------------
 
 def test_ranges():

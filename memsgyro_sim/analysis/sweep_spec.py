@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from memsgyro_sim.model.key_paths import parse_key_path, set_value
+from memsgyro_sim.model.key_paths import BadKeyPath, parse_key_path, resolve, set_value
 
 MODES = ('abs', 'rel')
 MAX_POINTS = 10_000_000
@@ -214,9 +214,15 @@ class SweepSpec:
         return data
 
     def check(self, data: dict) -> None:
-        """Raise BadKeyPath now for a key path the device does not have, or a change it
-        cannot take (e.g. a relative change of a value the file leaves to another key)."""
+        """Raise BadKeyPath now for a key path the device does not have, one that holds no
+        number (a sweep sets numbers: every point would be invalid), or a change it cannot
+        take (e.g. a relative change of a value the file leaves to another key)."""
         for p in self.params:
+            for path, old in resolve(data, p.key):
+                if old is not None and (isinstance(old, bool)
+                                        or not isinstance(old, (int, float))):
+                    raise BadKeyPath(f'--param {p.key}: {path} is {old!r}, not a number; a '
+                                     'sweep sets numbers')
             set_value(data, p.key, 0.0 if p.change != 'set' else p.values[0], p.change)
 
     def describe(self) -> dict:
