@@ -160,3 +160,13 @@ def test_biases_beyond_pull_in_are_reported_as_pull_in():
     with pytest.raises(DeviceError, match=r"^gyro\.drive\.dc_bias: .*beyond pull-in.*"
                                           r"allowed: below pull-in"):
         GyroSimulator(device_from_dict(data))
+
+
+def test_a_frame_rate_the_suspension_cannot_hold_is_named():
+    """1e9 rad/s about x (the review's `memsgyro modes --frame-rate 1e9 0 0`): no static
+    equilibrium, and the error names the frame rate rather than only suggesting a voltage
+    beyond pull-in."""
+    midos = Dynamics(DeviceModel.from_device(load_device('midos_gyro')))
+    with pytest.raises(NoEquilibrium, match=r'frame rate \[rad/s\] \(1e\+09, 0, 0\).*'
+                                           r'a frame load the suspension cannot hold'):
+        modes(midos, None, w_frame=np.array([1e9, 0.0, 0.0]))

@@ -68,9 +68,16 @@ def stable_equilibrium(dyn: Dynamics, volts=None, a_frame=ZERO3,
     x_eq, residual = static_equilibrium(dyn, volts, a_frame, w_frame)
     y_eq = np.r_[x_eq, np.zeros(6)]
     at = volts_text(dyn.model.source_names, volts) or 'no voltage'
+    loads = [f'{what} ({", ".join(f"{x:g}" for x in np.asarray(v, float))})' for what, v in
+             (('frame rate [rad/s]', w_frame), ('frame acceleration [m/s^2]', a_frame))
+             if np.any(np.asarray(v, float) != 0.0)]
+    if loads:
+        at += ', ' + ', '.join(loads)
     if residual > EQUILIBRIUM_RESIDUAL:
+        cause = ('beyond pull-in, or a frame load the suspension cannot hold' if loads
+                 else 'beyond pull-in?')
         raise NoEquilibrium('no_convergence', f'no static equilibrium at {at} (relative '
-                            f'residual {residual:.3g}; beyond pull-in?)')
+                            f'residual {residual:.3g}; {cause})')
     if dyn.in_contact(y_eq):
         raise NoEquilibrium('pull_in', f'the equilibrium at {at} touches an electrode (gap '
                             f'fraction {dyn.min_gap_fraction(y_eq):.3g}): pulled in')
