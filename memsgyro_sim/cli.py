@@ -6,7 +6,8 @@ device, a malformed device file, a bad waveform, an unknown source or electrode)
 line to stderr and exits with status 2; a run that ends in pull-in exits with status 1.
 
     memsgyro modes [--device D] [--frame-rate WX WY WZ] [--voltage SOURCE=V ...] [--json]
-    memsgyro pullin [--device D] --electrode NAME [--method static|dynamic] [--json]
+    memsgyro pullin [--device D] (--electrode NAME [--method static|dynamic] | --source S)
+                    [--json]
     memsgyro simulate [--device D] --duration S [--voltage SOURCE=WAVEFORM ...]
                       [--frame-rate WX WY WZ] [--dt S] --out FILE.npz|FILE.csv [--json]
     memsgyro simulate ... --out RUN.mcap   (gyro_node's topics, no ROS graph; ros/cli_commands.py)
@@ -186,13 +187,22 @@ def cmd_modes(args) -> int:
 
 
 def cmd_pullin(args) -> int:
-    from memsgyro_sim.analysis.pullin import dynamic_pullin, static_pullin
+    from memsgyro_sim.analysis.pullin import dynamic_pullin, source_pullin, static_pullin
     dev, model, dyn = _load(args.device)
-    if args.electrode not in model.electrode_sources():
-        raise UsageError(f'no electrode {args.electrode!r}; {dev.name} has '
-                         f'{sorted(model.electrode_sources())}')
-    run = static_pullin if args.method == 'static' else dynamic_pullin
-    result = {**run(dyn, args.electrode).to_dict(), 'device': dev.name}
+    if args.source is not None:
+        if args.source not in model.source_names:
+            raise UsageError(f'no source {args.source!r}; {dev.name} has {model.source_names}')
+        if args.method not in (None, 'stability'):
+            raise UsageError('--source takes --method stability (the default for it)')
+        result = {**source_pullin(dyn, args.source).to_dict(), 'device': dev.name}
+    else:
+        if args.electrode not in model.electrode_sources():
+            raise UsageError(f'no electrode {args.electrode!r}; {dev.name} has '
+                             f'{sorted(model.electrode_sources())}')
+        if args.method == 'stability':
+            raise UsageError('--method stability goes with --source')
+        run = dynamic_pullin if args.method == 'dynamic' else static_pullin
+        result = {**run(dyn, args.electrode).to_dict(), 'device': dev.name}
     if args.json:
         print_json(result)
     else:
@@ -203,7 +213,9 @@ def cmd_pullin(args) -> int:
                      ('displacement', result['displacement'], unit),
                      ('method', result['method'], ''),
                      ('electrode', result['electrode'], '')],
-                    title=f'pull-in of {dev.name}, electrode {result["electrode"]}')
+                    title=f'pull-in of {dev.name}, ' + (
+                        f'source {args.source}' if args.source is not None
+                        else f'electrode {result["electrode"]}'))
     return 0
 
 
@@ -475,11 +487,18 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument('--voltage', action='append', metavar='SOURCE=V',
                    help='DC voltage of a source [V]; repeatable')
 
-    s = add('pullin', cmd_pullin, 'pull-in voltage and displacement of one electrode')
-    s.add_argument('--electrode', required=True, help='electrode name in the device file')
-    s.add_argument('--method', choices=('static', 'dynamic'), default='static',
-                   help='static: fold of the equilibrium branch; dynamic: the paper\'s '
-                        'successive time runs (slow, ~20 s)')
+    s = add('pullin', cmd_pullin, 'pull-in voltage and displacement of one electrode, or of '
+                                  'a source with all its electrodes')
+    which = s.add_mutually_exclusive_group(required=True)
+    which.add_argument('--electrode', help='electrode name in the device file (on a source '
+                       'of its own)')
+    which.add_argument('--source', help='voltage source: all its electrodes at that voltage, '
+                       'the other sources at 0 V')
+    s.add_argument('--method', choices=('static', 'dynamic', 'stability'),
+                   help='static (the default for --electrode): fold of the equilibrium '
+                        'branch; dynamic: the paper\'s successive time runs (slow, ~20 s); '
+                        'stability (--source): the voltage where no stable equilibrium '
+                        'is left, bisected')
 
     s = add('simulate', cmd_simulate, 'integrate the 12 states and write them to a file')
     s.add_argument('--duration', type=float, required=True, help='simulated time [s]')

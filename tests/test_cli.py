@@ -99,7 +99,22 @@ def test_pullin_unknown_electrode(capsys):
 
 def test_pullin_needs_electrode(capsys):
     code, _, err = run(capsys, 'pullin')
-    assert code == 2 and '--electrode' in err
+    assert code == 2 and '--electrode' in err and '--source' in err
+
+
+def test_pullin_of_a_source_agrees_with_the_fold_of_its_one_electrode(capsys):
+    # torsion_actuator's 'outer' electrode is alone on 'v_outer': the stability bisection
+    # and the branch fold are independent methods for the same voltage.
+    by_source = run_json(capsys, 'pullin', '--device', 'torsion_actuator', '--source',
+                         'v_outer')
+    by_fold = run_json(capsys, 'pullin', '--device', 'torsion_actuator', '--electrode', 'outer')
+    assert by_source['method'] == 'stability' and by_source['electrode'] == 'outer'
+    assert by_source['voltage_v'] == pytest.approx(by_fold['voltage_v'], rel=1e-4)
+    assert by_source['dof'] == by_fold['dof'] == 'theta1'
+    code, _, err = run(capsys, 'pullin', '--device', 'torsion_actuator', '--source', 'nope')
+    assert code == 2 and "no source 'nope'" in err and 'v_outer' in err
+    code, _, err = run(capsys, 'pullin', '--source', 'drive', '--method', 'dynamic')
+    assert code == 2 and '--method stability' in err
 
 
 # --- errors ---------------------------------------------------------------------------------

@@ -9,14 +9,15 @@ J of a rectangle written out below). Tolerances: voltage 0.5 %, angle 2 %.
 
 import math
 
+from closed_forms import stiffness_and_inertia
 import numpy as np
 import pytest
-import yaml
 from scipy.optimize import brentq
+import yaml
 
 from memsgyro_sim.analysis.equilibrium import NoEquilibrium
 from memsgyro_sim.analysis.modes import modes
-from memsgyro_sim.analysis.pullin import dynamic_pullin, static_pullin
+from memsgyro_sim.analysis.pullin import dynamic_pullin, source_pullin, static_pullin
 from memsgyro_sim.model.assembly import DeviceModel
 from memsgyro_sim.model.device import (DeviceError, device_from_dict, device_yaml_text,
                                        load_device, resolve_device_path)
@@ -158,7 +159,30 @@ def test_biases_beyond_pull_in_are_reported_as_pull_in():
     data = yaml.safe_load(device_yaml_text('midos_gyro'))
     data['gyro']['drive']['dc_bias'] = 1.02 * v_pi
     with pytest.raises(DeviceError, match=r"^gyro\.drive\.dc_bias: .*beyond pull-in.*"
-                                          r"allowed: below pull-in"):
+                                          r"gyro\.drive\.dc_bias allowed below ") as info:
+        GyroSimulator(device_from_dict(data))
+    limit = float(str(info.value).split('allowed below ')[1].split(' V')[0])
+    assert limit == pytest.approx(v_pi, rel=1e-3)         # the fold, by the other method
+
+
+def test_a_sources_pull_in_is_where_its_pair_of_plates_cancels_the_suspension():
+    """midos_gyro's sense-tuning plates face y from both sides: the equilibrium stays at 0
+    and loses stability where their spring 2 eps A V^2 / g^3 (physics.md section 1) equals
+    the suspension's k_y (guided-beam closed form): V = sqrt(k_y g^3 / (2 eps A)). The
+    bisection's 1e-6 and the beams' other couplings: 1e-3."""
+    data = yaml.safe_load(device_yaml_text('midos_gyro'))
+    k, _ = stiffness_and_inertia(data)
+    plates = [e for e in data['electrodes'] if e['source'] == 'sense_bias']
+    e = plates[0]
+    (x0, x1), (z0, z1) = e['extent']['x'], e['extent']['z']
+    closed = math.sqrt(k['y'] * e['gap'] ** 3 / (2 * EPS0 * (x1 - x0) * (z1 - z0)))
+    midos = Dynamics(DeviceModel.from_device(load_device('midos_gyro')))
+    result = source_pullin(midos, 'sense_bias')
+    assert result.voltage_v == pytest.approx(closed, rel=1e-3)
+    assert (result.dof, result.method) == ('y', 'stability')
+    assert result.electrode == ', '.join(p['name'] for p in plates)
+    data['gyro']['sense']['dc_bias'] = 1.02 * closed
+    with pytest.raises(DeviceError, match=r'gyro\.sense\.dc_bias allowed below 45\.'):
         GyroSimulator(device_from_dict(data))
 
 

@@ -120,6 +120,27 @@ def operating_volts(dyn: Dynamics, cfg: GyroConfig, drive_bias=None, sense_bias=
     return v
 
 
+def _beyond_pull_in(dyn: Dynamics, cfg: GyroConfig, volts, error: NoEquilibrium) -> str:
+    """The error for biases past pull-in: the biased keys, and the most each source takes
+    with the other biases held (`pullin.source_pullin`)."""
+    from memsgyro_sim.analysis.pullin import source_pullin
+    m = dyn.model
+    keys, limits = [], []
+    for key, src in (('gyro.drive.dc_bias', cfg.drive.source),
+                     ('gyro.sense.dc_bias', cfg.sense.bias_source)):
+        if src is None or volts[m.source_index(src)] == 0.0:
+            continue
+        keys.append(key)
+        try:
+            v = source_pullin(dyn, src, volts).voltage_v
+            limits.append(f'{key} allowed below {v:.4g} V with the other biases as they are '
+                          f'(memsgyro pullin --source {src}: with them at 0 V)')
+        except ValueError:
+            limits.append(f'{key}: the other biases alone leave no stable equilibrium')
+    return (f'{", ".join(keys) or "gyro.drive.dc_bias"}: {error}; '
+            + ('; '.join(limits) or 'allowed: below pull-in'))
+
+
 def _mode_near(all_modes, dof):
     found = [mo for mo in all_modes if mo.dominant_dof == dof and mo.frequency_hz > 0]
     if not found:
@@ -137,14 +158,7 @@ def gyro_response(dyn: Dynamics, drive_bias=None, sense_bias=None) -> GyroRespon
     try:
         x_eq, J = stable_equilibrium(dyn, volts)
     except NoEquilibrium as e:
-        m = dyn.model
-        biased = [(key, src) for key, src in (('gyro.drive.dc_bias', cfg.drive.source),
-                                              ('gyro.sense.dc_bias', cfg.sense.bias_source))
-                  if src is not None and volts[m.source_index(src)] != 0.0]
-        keys = ', '.join(key for key, _ in biased) or 'gyro.drive.dc_bias'
-        names = [n for n, src in m.electrode_sources().items() if src in dict(biased).values()]
-        raise DeviceError(f'{keys}: {e}; allowed: below pull-in (memsgyro pullin '
-                          f"--electrode NAME, NAME one of {names})") from None
+        raise DeviceError(_beyond_pull_in(dyn, cfg, volts, e)) from None
     y_eq = np.r_[x_eq, np.zeros(6)]
     k_src = dyn.model.source_index(cfg.drive.source)
     dv = 1e-3 * max(abs(volts[k_src]), 1.0)

@@ -10,6 +10,12 @@ pull-in condition by Degani et al. 1998, here on the full 6-DOF model).
 dynamic: the seed paper's method (section 3.2): successive time runs at increasing
 voltage, each ramped quasi-statically from the last stable state and held until steady
 state, until the body snaps onto the electrode; the bracket is then bisected.
+
+stability (of a source, all its electrodes together): the voltage above which the device
+has no stable static equilibrium, bisected on `equilibrium.stable_equilibrium`. For one
+electrode that is the fold above; for a symmetric pair (midos_gyro's sense-tuning plates
+on y+ and y-) the equilibrium stays in the middle and loses its stability where the
+electrostatic spring cancels the suspension's, which no branch in one coordinate shows.
 """
 
 from __future__ import annotations
@@ -19,7 +25,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from scipy.optimize import least_squares, minimize_scalar
 
-from memsgyro_sim.analysis.equilibrium import state_scales
+from memsgyro_sim.analysis.equilibrium import NoEquilibrium, stable_equilibrium, state_scales
 from memsgyro_sim.model.assembly import DOF_NAMES
 from memsgyro_sim.model.dynamics import Dynamics
 from memsgyro_sim.sim.inputs import Inputs
@@ -52,7 +58,8 @@ def _source_volts(dyn: Dynamics, electrode: str, volts: float) -> np.ndarray:
     others = [e for e, s in sources.items() if s == sources[electrode] and e != electrode]
     if others:
         raise ValueError(f'electrode {electrode!r} shares its source with {others}; pull-in '
-                         'of one electrode needs its own source')
+                         'of one electrode needs its own source (for the source with all its '
+                         f'electrodes: --source {sources[electrode]})')
     return v
 
 
@@ -164,3 +171,44 @@ def dynamic_pullin(dyn: Dynamics, electrode: str, rel_tol: float = 2e-6,
             y_lo, v_lo = y, v
     return PullInResult(float(0.5 * (v_lo + v_hi)), DOF_NAMES[k], float(y_lo[k]),
                         'dynamic', electrode)
+
+
+def source_pullin(dyn: Dynamics, source: str, volts=None, rel_tol: float = 1e-6,
+                  v_max: float = 1e5) -> PullInResult:
+    """The voltage on `source` above which no stable static equilibrium is left, the other
+    sources at `volts` (default 0 V): bisection to `rel_tol` on `stable_equilibrium`.
+
+    dof: the coordinate that the softening mode at that voltage (the eigenvalue of the
+    Jacobian nearest 0: its stiffness vanishes at the limit) moves most, relative to the
+    state scales; displacement: its equilibrium value there.
+    """
+    k = dyn.model.source_index(source)
+    base = np.zeros(dyn.n_sources) if volts is None else np.array(volts, float)
+
+    def at(v: float):
+        trial = base.copy()
+        trial[k] = v
+        try:
+            return stable_equilibrium(dyn, trial)
+        except NoEquilibrium:
+            return None
+
+    if at(0.0) is None:
+        raise ValueError(f'no stable equilibrium with the other sources at their voltages, '
+                         f'{source} aside')
+    lo, hi = 0.0, 1.0
+    while at(hi) is not None:
+        lo, hi = hi, 2.0 * hi
+        if hi > v_max:
+            raise ValueError(f'source {source!r} keeps a stable equilibrium up to {v_max:g} V')
+    while hi - lo > rel_tol * hi:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if at(mid) is not None else (lo, mid)
+    x_eq, J = at(lo)
+    lam, vec = np.linalg.eig(J)
+    mode = np.abs(vec[:6, np.argmin(np.abs(lam))]) / state_scales(dyn)[:6]
+    i = int(np.argmax(mode))
+    names = [e for e, s in dyn.model.electrode_sources().items() if s == source]
+    return PullInResult(float(lo), DOF_NAMES[i], float(x_eq[i]), 'stability',
+                        ', '.join(names))
+
