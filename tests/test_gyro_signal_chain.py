@@ -334,3 +334,27 @@ def test_mdr_integrates_the_readout_over_the_rate_response(sense_bias, bw):
         assert 0.9 < nb.mdr_rad_s / flat < 0.999     # the response rises toward the split
     else:
         assert nb.mdr_rad_s / flat > 30
+
+
+def test_wrong_python_arguments_are_errors_that_name_them():
+    """A notebook's slips: a string where a number goes, a truthy string for a switch, a
+    wrong device type, a bool for a count; each names the argument (a review found 'no'
+    switching noise on and '1000' taken as 1000.0)."""
+    cases = [
+        (lambda: GyroSimulator('midos_gyro', noise='no'), TypeError, 'noise must be True'),
+        (lambda: GyroSimulator('midos_gyro', output_rate='1000'), TypeError, 'output_rate'),
+        (lambda: GyroSimulator(5), TypeError, 'device must be a bundled device name'),
+        (lambda: noise_budget(5), TypeError, 'device must be'),
+        (lambda: noise_budget('midos_gyro', '10'), TypeError, 'bandwidth must be a number'),
+        (lambda: noise_budget('midos_gyro', 10.0, float('nan')), ValueError, 'sense_bias'),
+    ]
+    for build, kind, text in cases:
+        with pytest.raises(kind, match=text):
+            build()
+    sim = GyroSimulator('midos_gyro', noise=False)
+    with pytest.raises(ValueError, match='n must be an integer'):
+        sim.advance(True)
+    with pytest.raises(TypeError, match='drive voltage must be numbers'):
+        sim.set_drive_voltage('5')
+    assert sim.t == 0.0, 'nothing ran'
+

@@ -86,3 +86,13 @@ def test_mdr_bad_input_is_one_clear_line(capsys, argv, message):
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert message in err and err.count('\n') == 1
+
+
+def test_mdr_sweep_checks_its_bandwidth_and_device_first():
+    from memsgyro_sim.analysis.mdr_sweep import mdr_sweep
+    from memsgyro_sim.model.device import load_device
+    with pytest.raises(ValueError, match='bandwidth must be in'):
+        mdr_sweep('midos_gyro', 'beams.*.width', points=3, bandwidth_hz=-1)
+    with pytest.raises(TypeError, match='the sweep edits its text'):
+        mdr_sweep(load_device('midos_gyro'), 'beams.*.width', points=3)
+

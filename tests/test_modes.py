@@ -100,3 +100,26 @@ def test_table2(bundled_modes, dof):
     print(f'Table 2 {dof}: model {got:.1f} Hz, measured {TABLE2_HZ[dof]:.1f} Hz, '
           f'{100 * (got / TABLE2_HZ[dof] - 1):+.2f} %')
     assert got == pytest.approx(TABLE2_HZ[dof], rel=TABLE2_TOL)
+
+
+def test_inputs_of_the_wrong_length_or_type_are_named_not_read_past():
+    """The compiled right-hand side reads as many voltages as the device has sources and 3
+    frame components, whatever it is given: modes() checks them first (a 2-vector frame rate
+    used to be read past its end)."""
+    from memsgyro_sim.model.device import load_device
+    dyn = Dynamics(DeviceModel.from_device(load_device('midos_gyro')))
+    for args, kind, text in [
+            ((None, np.array([1.0, 0.0])), ValueError, 'w_frame must be 3 finite numbers'),
+            ((np.array([5.0]),), ValueError, "volts must be 2 finite numbers .*'drive'"),
+            ((5.0,), ValueError, 'volts must be 2'),
+            (([float('nan'), 0.0],), ValueError, 'volts must be 2 finite'),
+            ((['5', 0],), TypeError, 'volts must be 2 numbers'),
+            ((None, [0.0, 0.0, 0.0], [0.0, 0.0]), ValueError, 'a_frame')]:
+        with pytest.raises(kind, match=text):
+            modes(dyn, *args)
+    with pytest.raises(TypeError, match='dyn must be a Dynamics'):
+        modes('midos_gyro')
+    listed, _ = modes(dyn, [5.0, 0.0])                       # a list is fine
+    as_array, _ = modes(dyn, np.array([5.0, 0.0]))
+    assert [m.frequency_hz for m in listed] == [m.frequency_hz for m in as_array]
+

@@ -277,6 +277,13 @@ def test_replay_waits_for_a_subscriber_on_every_topic(recorded):
         node.destroy_node()
 
 
+def test_replay_refuses_a_bad_rate_before_waiting_for_subscribers(recorded, capsys):
+    t = time.monotonic()
+    assert memsgyro(['replay', str(recorded), '--rate', '0']) == 2
+    assert time.monotonic() - t < 3.0, 'refused before the 5 s discovery wait'
+    assert '--rate must be a finite number > 0' in capsys.readouterr().err
+
+
 def test_replayed_commands_reproduce_the_outputs_bit_for_bit(recorded, tmp_path):
     again = tmp_path / 'again.mcap'
     replay_into_fresh_node(recorded, again)

@@ -26,7 +26,9 @@ def state_scales(dyn: Dynamics) -> np.ndarray:
 
 
 def static_equilibrium(dyn: Dynamics, volts=None, a_frame=ZERO3, w_frame=ZERO3, x0=None):
-    """Positions X with zero acceleration at rest in the frame (constant W_F, zero G_F)."""
+    """Positions X with zero acceleration at rest in the frame (constant W_F, zero G_F);
+    volts one per source [V] (`dyn.model.source_names`), a_frame [m/s^2], w_frame [rad/s]."""
+    volts, a_frame, w_frame = dyn.checked_inputs(volts, a_frame, w_frame)
     s = state_scales(dyn)[:6]
     acc_scale = np.abs(dyn.model.linear_system()[6:, :6]).max(axis=1) * s.max()
 
@@ -65,6 +67,7 @@ def stable_equilibrium(dyn: Dynamics, volts=None, a_frame=ZERO3,
     free of contact, and stable: no eigenvalue of its Jacobian J with Re lambda > 1e-6
     |lambda|, Lyapunov's indirect method; past pull-in the equilibrium that remains is a
     saddle), and that Jacobian. Raises NoEquilibrium otherwise, naming the voltages."""
+    volts, a_frame, w_frame = dyn.checked_inputs(volts, a_frame, w_frame)
     x_eq, residual = static_equilibrium(dyn, volts, a_frame, w_frame)
     y_eq = np.r_[x_eq, np.zeros(6)]
     at = volts_text(dyn.model.source_names, volts) or 'no voltage'

@@ -10,13 +10,15 @@ validates the device and evaluates `noise_budget` at it. A point that cannot be 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Optional
 
 import numpy as np
 import yaml
 
-from memsgyro_sim.analysis.noise_budget import noise_budget
-from memsgyro_sim.model.device import DeviceError, device_from_dict, device_yaml_text
+from memsgyro_sim.analysis.gyro_response import gyro_config
+from memsgyro_sim.analysis.noise_budget import check_bandwidth, noise_budget
+from memsgyro_sim.model.device import DeviceError, device_from_dict, device_yaml_text, load_device
 from memsgyro_sim.model.key_paths import BadKeyPath, resolve, set_value, unit_of
 
 
@@ -46,6 +48,16 @@ class MdrSweep:
 
 def mdr_sweep(device: str, key: str, span=(-0.1, 0.1), points: int = 21,
               bandwidth_hz: float = 10.0) -> MdrSweep:
+    """The MDR in `bandwidth_hz` [Hz] against a relative change of the numbers at `key`
+    (a key path, e.g. 'beams.*.width': every beam at once) over `span` = (low, high), in
+    `points` steps plus the nominal when the span holds it (the seed paper's Fig. 6).
+    device: a bundled name or a YAML path (the sweep edits its text). A point the device
+    cannot take (pull-in, an unreachable drive) is a failure with its reason, not an
+    error."""
+    if not isinstance(device, (str, Path)):
+        raise TypeError(f'device must be a bundled device name or a YAML path (the sweep '
+                        f'edits its text), got {type(device).__name__}')
+    check_bandwidth(gyro_config(load_device(device)), bandwidth_hz)
     lo, hi = (float(v) for v in span)
     if not (np.isfinite(lo) and np.isfinite(hi) and -1 < lo < hi):
         raise ValueError(f'--span must be two finite relative changes with -1 < LOW < HIGH, '

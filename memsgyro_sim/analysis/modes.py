@@ -8,7 +8,7 @@ import numpy as np
 
 from memsgyro_sim.analysis.equilibrium import stable_equilibrium
 from memsgyro_sim.model.assembly import DOF_NAMES
-from memsgyro_sim.model.dynamics import Dynamics
+from memsgyro_sim.model.dynamics import Dynamics, require_dynamics
 
 ZERO3 = np.zeros(3)
 
@@ -35,8 +35,12 @@ def modes(dyn: Dynamics, volts=None, w_frame=ZERO3, a_frame=ZERO3) -> tuple[list
     The dominant DOF is the one holding the largest share of the mode's kinetic energy
     (M_ii |v_i|^2 with the rest mass matrix). Returns the modes and the equilibrium;
     NoEquilibrium (`stable_equilibrium`) beyond pull-in.
+
+    dyn: ``Dynamics(DeviceModel.from_device(load_device(name)))``; volts: one DC voltage
+    per source [V], in the order of ``dyn.model.source_names`` (None: all 0 V); w_frame,
+    a_frame: the frame's constant rate [rad/s] and acceleration [m/s^2], 3 each.
     """
-    x_eq, J = stable_equilibrium(dyn, volts, a_frame, w_frame)
+    x_eq, J = stable_equilibrium(require_dynamics(dyn), volts, a_frame, w_frame)
     return jacobian_modes(dyn, J), x_eq
 
 

@@ -31,8 +31,9 @@ from scipy.constants import Boltzmann
 
 from memsgyro_sim.analysis.gyro_response import (
     check_drive_reachable, GyroResponse, gyro_config, gyro_response)
+from memsgyro_sim.arguments import finite_number
 from memsgyro_sim.model.assembly import DeviceModel
-from memsgyro_sim.model.device import Device, load_device
+from memsgyro_sim.model.device import as_device, Device
 from memsgyro_sim.model.dynamics import Dynamics
 
 RAD_S_TO_DEG_H = 180.0 / np.pi * 3600.0
@@ -145,6 +146,19 @@ def budget_from_response(dyn: Dynamics, resp: GyroResponse, bandwidth_hz: float,
                        resp.quadrature_rate)
 
 
+def check_bandwidth(cfg, bandwidth_hz) -> float:
+    """The MDR's bandwidth [Hz]: `bandwidth_hz`, or the output filter's if None; a finite
+    number in (0, output_rate / 2]."""
+    if bandwidth_hz is None:
+        return float(cfg.sense.bandwidth)
+    bw = finite_number('bandwidth', bandwidth_hz, 'Hz')
+    nyquist = cfg.sense.output_rate / 2
+    if not 0 < bw <= nyquist:
+        raise ValueError(f'bandwidth must be in (0, {nyquist:g}] Hz (half of '
+                         f'gyro.sense.output_rate), got {bw:g}')
+    return bw
+
+
 def noise_budget(device: Union[str, Device], bandwidth_hz: Optional[float] = None,
                  sense_bias: Optional[float] = None) -> NoiseBudget:
     """The budget of a device file with its noise switches (`gyro.noise`).
@@ -152,13 +166,11 @@ def noise_budget(device: Union[str, Device], bandwidth_hz: Optional[float] = Non
     The MDR is over `bandwidth_hz`, by default the output filter's `gyro.sense.bandwidth`
     (``memsgyro mdr`` takes 10 Hz unless given --bandwidth); at most half the output rate.
     """
-    dev = load_device(device) if isinstance(device, str) else device
+    dev = as_device(device)
     cfg = gyro_config(dev)
-    bw = cfg.sense.bandwidth if bandwidth_hz is None else float(bandwidth_hz)
-    nyquist = cfg.sense.output_rate / 2
-    if not 0 < bw <= nyquist:
-        raise ValueError(f'bandwidth must be in (0, {nyquist:g}] Hz (half of '
-                         f'gyro.sense.output_rate), got {bw:g}')
+    bw = check_bandwidth(cfg, bandwidth_hz)
+    if sense_bias is not None:
+        sense_bias = finite_number('sense_bias', sense_bias, 'V')
     dyn = Dynamics(DeviceModel.from_device(dev))
     resp = gyro_response(dyn, sense_bias=sense_bias)
     check_drive_reachable(resp, cfg)

@@ -27,7 +27,7 @@ from scipy.optimize import least_squares, minimize_scalar
 
 from memsgyro_sim.analysis.equilibrium import NoEquilibrium, stable_equilibrium, state_scales
 from memsgyro_sim.model.assembly import DOF_NAMES
-from memsgyro_sim.model.dynamics import Dynamics
+from memsgyro_sim.model.dynamics import Dynamics, require_dynamics
 from memsgyro_sim.sim.inputs import Inputs
 from memsgyro_sim.sim.integrator import LawsonRK4, PullIn
 from memsgyro_sim.sim.waveforms import Ramp
@@ -50,7 +50,7 @@ class PullInResult:
 
 
 def _source_volts(dyn: Dynamics, electrode: str, volts: float) -> np.ndarray:
-    sources = dyn.model.electrode_sources()
+    sources = require_dynamics(dyn).model.electrode_sources()
     if electrode not in sources:
         raise KeyError(f'no electrode {electrode!r}; the device has {sorted(sources)}')
     v = np.zeros(dyn.n_sources)
@@ -59,7 +59,8 @@ def _source_volts(dyn: Dynamics, electrode: str, volts: float) -> np.ndarray:
     if others:
         raise ValueError(f'electrode {electrode!r} shares its source with {others}; pull-in '
                          'of one electrode needs its own source (for the source with all its '
-                         f'electrodes: --source {sources[electrode]})')
+                         f'electrodes: source_pullin(dyn, {sources[electrode]!r}), memsgyro '
+                         f'pullin --source {sources[electrode]})')
     return v
 
 
@@ -182,8 +183,8 @@ def source_pullin(dyn: Dynamics, source: str, volts=None, rel_tol: float = 1e-6,
     Jacobian nearest 0: its stiffness vanishes at the limit) moves most, relative to the
     state scales; displacement: its equilibrium value there.
     """
-    k = dyn.model.source_index(source)
-    base = np.zeros(dyn.n_sources) if volts is None else np.array(volts, float)
+    k = require_dynamics(dyn).model.source_index(source)
+    base = dyn.checked_inputs(volts)[0].copy()
 
     def at(v: float):
         trial = base.copy()

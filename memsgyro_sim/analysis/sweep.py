@@ -242,8 +242,10 @@ def _on_dask(fn, batches, workers: int, scheduler: Optional[str]) -> Iterator[tu
     if scheduler:
         client = Client(scheduler)
     else:
+        # The scheduler's HTTP routes (health, metrics; no dashboard without bokeh) on a
+        # free loopback port: None meant :8787, taken by the second sweep run at a time.
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               host='127.0.0.1', dashboard_address=None)
+                               host='127.0.0.1', dashboard_address='127.0.0.1:0')
         client = Client(cluster)
     try:
         futures = client.map(fn, batches, pure=False)

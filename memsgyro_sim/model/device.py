@@ -670,6 +670,17 @@ def load_device(name_or_path: Union[str, Path]) -> Device:
     return device_from_dict(data, str(path))
 
 
+def as_device(device: Union[str, Path, Device]) -> Device:
+    """A Device as given, or loaded from a bundled name or a YAML path; a TypeError for
+    anything else."""
+    if isinstance(device, Device):
+        return device
+    if isinstance(device, (str, Path)):
+        return load_device(device)
+    raise TypeError(f'device must be a bundled device name {bundled_device_names()}, a YAML '
+                    f'path or a Device, got {type(device).__name__}')
+
+
 def device_yaml_text(name_or_path: Union[str, Path]) -> str:
     """The device file's text, for storing with a recorded run."""
     return resolve_device_path(name_or_path).read_text()

@@ -33,6 +33,24 @@ class Dynamics:
                             m.el_C, element_kinds(m.el_K, m.el_C), m.electrodes.kernel_args,
                             self.floor)
 
+    def checked_inputs(self, volts=None, a_frame=ZERO3, w_frame=ZERO3) -> tuple:
+        """(volts, a_frame, w_frame) as finite float arrays of the kernel's lengths, or a
+        ValueError / TypeError naming the argument: the compiled kernel reads the lengths it
+        expects from whatever it is given (a 2-vector frame rate read past its end)."""
+        out = []
+        for name, value, n, unit in (
+                ('volts', self.zero_volts if volts is None else volts, self.n_sources,
+                 f'V, one per source of {self.model.source_names}'),
+                ('a_frame', a_frame, 3, 'm/s^2'), ('w_frame', w_frame, 3, 'rad/s')):
+            arr = np.asarray(value)
+            if arr.dtype.kind not in 'iuf':
+                raise TypeError(f'{name} must be {n} numbers [{unit}], got {value!r}')
+            arr = np.ascontiguousarray(arr, dtype=float)
+            if arr.shape != (n,) or not np.all(np.isfinite(arr)):
+                raise ValueError(f'{name} must be {n} finite numbers [{unit}], got {value!r}')
+            out.append(arr)
+        return tuple(out)
+
     def __call__(self, y, volts=None, a_frame=ZERO3, w_frame=ZERO3, g_frame=ZERO3, noise=None):
         out = np.empty(12)
         rhs(np.asarray(y, float), self.kernel_args, self.zero_noise if noise is None else noise,
@@ -52,3 +70,12 @@ class Dynamics:
 
     def in_contact(self, y) -> bool:
         return self.min_gap_fraction(y) < self.model.device.contact_gap_fraction
+
+
+def require_dynamics(dyn) -> Dynamics:
+    """`dyn` if it is a Dynamics, else a TypeError that says how to make one."""
+    if not isinstance(dyn, Dynamics):
+        raise TypeError(f'dyn must be a Dynamics, e.g. Dynamics(DeviceModel.from_device('
+                        f'load_device(name))), got {type(dyn).__name__}')
+    return dyn
+

@@ -22,6 +22,7 @@ graph, up to DDS delivering a command after the ``/clock`` that follows it.
 """
 
 import itertools
+import math
 from pathlib import Path
 import struct
 import sys
@@ -182,6 +183,8 @@ def replay(path: Union[str, Path], rate: float = 1.0, clock_hz: Optional[float] 
     """
     if not (0 <= wait_s <= 3600):
         raise ValueError(f'--wait must be in [0, 3600] s; got {wait_s}')
+    if not rate > 0 or not math.isfinite(rate):
+        raise ValueError(f'--rate must be a finite number > 0; got {rate}')
     import rclpy
     from memsgyro_sim.ros.entry import run_node
     players = []

@@ -31,8 +31,9 @@ from scipy.linalg import expm
 from memsgyro_sim.analysis.equilibrium import RateJacobian, state_scales
 from memsgyro_sim.analysis.gyro_response import check_drive_reachable, gyro_config, gyro_response
 from memsgyro_sim.analysis.noise_budget import budget_from_response
+from memsgyro_sim.arguments import finite_number, flag
 from memsgyro_sim.model.assembly import DeviceModel
-from memsgyro_sim.model.device import Device, load_device
+from memsgyro_sim.model.device import as_device, Device
 from memsgyro_sim.model.dynamics import Dynamics
 from memsgyro_sim.model.gyro_config import DOF_NAMES
 from memsgyro_sim.sim import gyro_loop as gl
@@ -105,7 +106,10 @@ def _seed(seed) -> int:
 
 
 def _finite(name: str, value, shape=None) -> np.ndarray:
-    v = np.asarray(value, float)
+    v = np.asarray(value)
+    if v.dtype.kind not in 'iuf':
+        raise TypeError(f'{name} must be numbers, got {value!r}')
+    v = v.astype(float)
     if shape is not None and v.shape != shape:
         raise ValueError(f'{name} must have shape {shape}, got {v.shape}')
     if not np.all(np.isfinite(v)):
@@ -119,15 +123,28 @@ class GyroSimulator:
     def __init__(self, device: Union[str, Device], seed: int = 0,
                  drive_mode: Optional[str] = None, output_rate: Optional[float] = None,
                  bandwidth: Optional[float] = None, noise: bool = True):
-        self.device = load_device(device) if isinstance(device, str) else device
+        """device: a bundled name (``memsgyro_sim.model.device.bundled_device_names()``), a
+        YAML path or a Device; seed: integer >= 0 of the noise stream; drive_mode:
+        'closed_loop', 'open_loop' or 'direct' (default: the file's gyro.drive.mode);
+        output_rate [Hz] and bandwidth [Hz] of the rate output (default: the file's
+        gyro.sense); noise: False switches every noise source off. Raises DeviceError for a
+        device it cannot run (no gyro section, biases past pull-in, a set-point the AGC
+        cannot reach), ValueError / TypeError naming a bad argument. Then set_frame_rate
+        [rad/s], set_specific_force [m/s^2], set_drive_voltage / set_drive_bias [V], and
+        advance(n) or run(seconds) for the samples (GyroSamples, SI units).
+        """
+        self.device = as_device(device)
         cfg = self.config = gyro_config(self.device)
         self.seed = _seed(seed)
         self.drive_mode = cfg.drive.mode if drive_mode is None else drive_mode
         if self.drive_mode not in DRIVE_MODES:
             raise ValueError(f'drive_mode must be one of {sorted(DRIVE_MODES)}, got '
                              f'{self.drive_mode!r}')
-        self.output_rate = float(cfg.sense.output_rate if output_rate is None else output_rate)
-        self.bandwidth = float(cfg.sense.bandwidth if bandwidth is None else bandwidth)
+        self.output_rate = finite_number(
+            'output_rate', cfg.sense.output_rate if output_rate is None else output_rate, 'Hz')
+        self.bandwidth = finite_number(
+            'bandwidth', cfg.sense.bandwidth if bandwidth is None else bandwidth, 'Hz')
+        noise = flag('noise', noise)
         if not 0 < self.output_rate <= 1e5:
             raise ValueError(f'output_rate must be in (0, 1e5] Hz, got {self.output_rate}')
         if not 0 < self.bandwidth < self.output_rate / 2:
@@ -346,7 +363,7 @@ class GyroSimulator:
 
     def advance(self, n: int = 1) -> GyroSamples:
         """Integrate n output periods; returns their samples."""
-        if not (isinstance(n, (int, np.integer)) and n >= 0):
+        if isinstance(n, bool) or not (isinstance(n, (int, np.integer)) and n >= 0):
             raise ValueError(f'n must be an integer >= 0, got {n!r}')
         out = GyroSamples.empty(n)
         n_steps = n * self.n_sub
