@@ -575,3 +575,23 @@ def test_unwritable_outputs_are_refused_before_any_work(tmp_path, capsys):
         assert code == 2 and out == '' and words in err and 'Traceback' not in err
     code, out, err = run_cli(capsys, run, '--plot', tmp_path / 'new' / 'plots')
     assert code == 2 and 'no such' in err and not (tmp_path / 'new').exists()   # nothing made
+
+
+def test_a_stretch_without_drive_lock_is_said_to_be_so(tmp_path, capsys):
+    """The gyro node's drive/state says whether the drive loop was locked: a closed-loop run
+    analysed after its lock (0.15 s, docs/noise.md) is locked throughout; an open-loop run
+    never reports a lock, and the report says its output is not the locked gyro's."""
+    fractions = {}
+    for mode in ('closed_loop', 'open_loop'):
+        path = tmp_path / f'{mode}.mcap'
+        assert cli.main(['simulate', '--duration', '1.2', '--frame-rate', '0.5', '0', '0',
+                         '--drive-mode', mode, '--out', str(path)]) == 0
+        capsys.readouterr()
+        code, out, err = run_cli(capsys, path, '--json', '--settle', '0.2')
+        assert code == 0, err
+        d = json.loads(out)
+        assert d['drive_topic'] == '/drive/state' and d['allan_start_s'] >= 0.2
+        fractions[mode] = (d['drive_locked_fraction'],
+                           [n for n in d['notes'] if 'reports no lock' in n])
+    assert fractions['closed_loop'] == (1.0, [])
+    assert fractions['open_loop'][0] == 0.0 and len(fractions['open_loop'][1]) == 1

@@ -56,6 +56,8 @@ IMU_TYPE = 'sensor_msgs/msg/Imu'
 VECTOR3_TYPE = 'geometry_msgs/msg/Vector3Stamped'
 RATE_TYPES = (IMU_TYPE, VECTOR3_TYPE)
 TRUTH_NAME = 'truth/angular_velocity'
+#: The gyro node's drive loop state (sensor_msgs/JointState; position[3] is the lock flag).
+DRIVE_NAME, DRIVE_TYPE, LOCK_NAME = 'drive/state', 'sensor_msgs/msg/JointState', 'locked'
 #: Relative names of the gyro node's rate-typed topics that are not its rate output.
 NOT_OUTPUT_NAMES = (TRUTH_NAME, 'quadrature', 'frame/angular_velocity',
                     'frame/linear_acceleration', 'frame/imu')
@@ -137,6 +139,18 @@ class RecordedRun:
     truth_rad_s: Optional[np.ndarray] = None
     device_yaml: Optional[str] = None
     notes: List[str] = field(default_factory=list)
+    drive_topic: Optional[str] = None
+    """The namespace's drive/state, if recorded: whether the drive loop was locked."""
+    locked_t_s: Optional[np.ndarray] = None
+    locked: Optional[np.ndarray] = None
+
+    def locked_fraction(self, t_from: float, t_to: float) -> Optional[float]:
+        """Share of the drive/state samples in [t_from, t_to] s that report a lock (None
+        without drive/state, or none of its samples in that span)."""
+        if self.locked is None:
+            return None
+        inside = (self.locked_t_s >= t_from) & (self.locked_t_s <= t_to)
+        return float(np.mean(self.locked[inside])) if np.any(inside) else None
 
 
 # --------------------------------------------------------------------------- topic choice
@@ -182,15 +196,20 @@ def choose_topic(topics: Dict[str, str], topic: Optional[str] = None) -> str:
 
 def truth_topic_for(topic: str, topics: Dict[str, str]) -> Optional[str]:
     """``<ns>/truth/angular_velocity`` of the output ``topic``'s namespace, if recorded."""
+    return _sibling(topic, topics, TRUTH_NAME, VECTOR3_TYPE)
+
+
+def _sibling(topic: str, topics: Dict[str, str], name: str, type_name: str) -> Optional[str]:
+    """``<ns>/<name>`` of the output ``topic``'s namespace, if recorded with that type."""
     ns = None
-    for name in OUTPUT_NAMES:
-        if _relative_match(topic, name):
-            ns = topic[:-len(name)].rstrip('/')
+    for output in OUTPUT_NAMES:
+        if _relative_match(topic, output):
+            ns = topic[:-len(output)].rstrip('/')
             break
     if ns is None:
         ns = topic.rsplit('/', 1)[0] if '/' in topic.lstrip('/') else ''
-    candidate = f'{ns}/{TRUTH_NAME}'
-    return candidate if topics.get(candidate) == VECTOR3_TYPE else None
+    candidate = f'{ns}/{name}'
+    return candidate if topics.get(candidate) == type_name else None
 
 
 # --------------------------------------------------------------------------- axis choice
@@ -319,6 +338,12 @@ def _read(topics: Dict[str, str], wanted: Sequence[str],
         stamp = msg.header.stamp
         s.stamps_ns.append(stamp.sec * 1_000_000_000 + stamp.nanosec)
         s.log_ns.append(log_ns)
+        if topics[topic] == DRIVE_TYPE:             # the lock flag, by its name
+            names = list(msg.name)
+            k = names.index(LOCK_NAME) if LOCK_NAME in names else None
+            s.values.append((float(msg.position[k]) if k is not None and k < len(
+                msg.position) else float('nan'), 0.0, 0.0))
+            continue
         if topics[topic] == IMU_TYPE:
             v = msg.angular_velocity
             if s.covariance is None:
@@ -349,8 +374,9 @@ def load_recorded_run(path: PathLike, topic: Optional[str] = None,
 
     def select(topics: Dict[str, str]) -> List[str]:
         chosen = choose_topic(topics, topic)
-        truth = truth_topic_for(chosen, topics)
-        return [chosen] + ([truth] if truth else [])
+        siblings = (truth_topic_for(chosen, topics),
+                    _sibling(chosen, topics, DRIVE_NAME, DRIVE_TYPE))
+        return [chosen] + [t for t in siblings if t]
 
     try:
         topics, wanted, messages, reader_used = _messages(path, select)
@@ -363,7 +389,9 @@ def load_recorded_run(path: PathLike, topic: Optional[str] = None,
     except ValueError as exc:     # not MCAP storage (e.g. a sqlite3 bag): no device record
         meta = {}
         notes.append(f'no MCAP metadata read ({exc})')
-    chosen, truth = wanted[0], (wanted[1] if len(wanted) > 1 else None)
+    chosen = wanted[0]
+    truth = next((t for t in wanted[1:] if topics[t] == VECTOR3_TYPE), None)
+    drive = next((t for t in wanted[1:] if topics[t] == DRIVE_TYPE), None)
     out = series[chosen]
     if len(out.values) < MIN_SAMPLES:
         raise RecordedRunError(f'{chosen}: {len(out.values)} messages; at least {MIN_SAMPLES} '
@@ -394,4 +422,11 @@ def load_recorded_run(path: PathLike, topic: Optional[str] = None,
             run.truth_rad_s = tval
         else:
             run.notes.append(f'{truth}: non-finite values on axis {AXES[i_axis]}; truth ignored')
+    if drive and series[drive].values:
+        dns, _ = _times(series[drive])
+        didx, _, _ = _sorted_unique(dns)
+        flag = np.asarray(series[drive].values, dtype=float)[didx, 0]
+        run.drive_topic = drive
+        run.locked_t_s = (dns[didx] - t0) * 1e-9
+        run.locked = flag == 1.0
     return run

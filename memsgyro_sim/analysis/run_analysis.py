@@ -126,6 +126,9 @@ class RunAnalysis:
             'axis': self.run.axis,
             'axis_selection': self.run.axis_reason,
             'truth_topic': self.run.truth_topic,
+            'drive_topic': self.run.drive_topic,
+            'drive_locked_fraction': self.run.locked_fraction(self.run.t_s[a],
+                                                              self.run.t_s[b - 1]),
             'stamp_source': self.run.stamp_source,
             'samples_total': int(self.run.t_s.size),
             'record_duration_s': float(self.run.t_s[-1] - self.run.t_s[0]),
@@ -171,6 +174,11 @@ class RunAnalysis:
         a, b = self.allan_stretch
         out.append(f'Allan deviation of {self.allan_input}: t = {fmt_value(self.run.t_s[a])} .. '
                    f'{fmt_value(self.run.t_s[b - 1])} s')
+        locked = self.run.locked_fraction(self.run.t_s[a], self.run.t_s[b - 1])
+        if locked is not None and locked < 1.0:
+            out.append(f'the drive loop reports no lock in {100 * (1 - locked):.3g} % of that '
+                       f'stretch ({self.run.drive_topic}): there the output is not the locked '
+                       "gyro's (an open-loop drive never reports one)")
         if self.prediction_reason:
             out.append(f'physics prediction: {self.prediction_reason}')
         return out
