@@ -71,9 +71,9 @@ def stable_equilibrium(dyn: Dynamics, volts=None, a_frame=ZERO3,
     x_eq, residual = static_equilibrium(dyn, volts, a_frame, w_frame)
     y_eq = np.r_[x_eq, np.zeros(6)]
     at = volts_text(dyn.model.source_names, volts) or 'no voltage'
-    loads = [f'{what} ({", ".join(f"{x:g}" for x in np.asarray(v, float))})' for what, v in
+    loads = [f'{what} ({", ".join(f"{x:g}" for x in v)})' for what, v in
              (('frame rate [rad/s]', w_frame), ('frame acceleration [m/s^2]', a_frame))
-             if np.any(np.asarray(v, float) != 0.0)]
+             if np.any(v != 0.0)]
     if loads:
         at += ', ' + ', '.join(loads)
     if residual > EQUILIBRIUM_RESIDUAL:

@@ -60,10 +60,6 @@ class GyroResponse:
     def omega(self) -> float:
         return 2 * np.pi * self.drive_frequency
 
-    def transfer(self, w: float) -> np.ndarray:
-        """H(w) = (j w I - J)^-1."""
-        return np.linalg.inv(1j * w * np.eye(12) - self.J)
-
     def scale_factor(self, amplitude: float) -> float:
         """Sense amplitude [m] per rad/s at drive amplitude `amplitude` [m]."""
         return abs(self.sense_phasor) * amplitude

@@ -18,8 +18,8 @@ import yaml
 
 from memsgyro_sim.analysis.gyro_response import gyro_config
 from memsgyro_sim.analysis.noise_budget import check_bandwidth, noise_budget
-from memsgyro_sim.model.device import DeviceError, device_from_dict, device_yaml_text, load_device
-from memsgyro_sim.model.key_paths import BadKeyPath, resolve, set_value, unit_of
+from memsgyro_sim.model.device import DeviceError, device_from_dict, device_yaml_text
+from memsgyro_sim.model.key_paths import BadKeyPath, is_number, resolve, set_value, unit_of
 
 
 @dataclass
@@ -57,7 +57,6 @@ def mdr_sweep(device: str, key: str, span=(-0.1, 0.1), points: int = 21,
     if not isinstance(device, (str, Path)):
         raise TypeError(f'device must be a bundled device name or a YAML path (the sweep '
                         f'edits its text), got {type(device).__name__}')
-    check_bandwidth(gyro_config(load_device(device)), bandwidth_hz)
     lo, hi = (float(v) for v in span)
     if not (np.isfinite(lo) and np.isfinite(hi) and -1 < lo < hi):
         raise ValueError(f'--span must be two finite relative changes with -1 < LOW < HIGH, '
@@ -65,9 +64,11 @@ def mdr_sweep(device: str, key: str, span=(-0.1, 0.1), points: int = 21,
     if not 2 <= points <= 10000:
         raise ValueError(f'--points must be in [2, 10000], got {points}')
     data = yaml.safe_load(device_yaml_text(device))
+    nominal_device = device_from_dict(data, device)
+    check_bandwidth(gyro_config(nominal_device), bandwidth_hz)
     found = resolve(data, key)
     values = [v for _, v in found]
-    if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values):
+    if not all(is_number(v) for v in values):
         raise BadKeyPath(f'{key}: not a number ({", ".join(f"{p} = {v!r}" for p, v in found)})')
     try:
         set_value(data, key, 0.0, 'relative')    # BadKeyPath now for a value it cannot change
@@ -90,7 +91,7 @@ def mdr_sweep(device: str, key: str, span=(-0.1, 0.1), points: int = 21,
         except (DeviceError, ValueError, np.linalg.LinAlgError) as err:
             failures[float(r)] = str(err)
     nominal = mdr[rel == 0.0][0] if np.any(rel == 0.0) else noise_budget(
-        device_from_dict(data, device), bandwidth_hz).mdr_rad_s
+        nominal_device, bandwidth_hz).mdr_rad_s
     return MdrSweep(str(device), key, unit_of(data, key), float(values[0]), bandwidth_hz,
                     rel, mdr, mdr / nominal, failures)
 

@@ -27,7 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from memsgyro_sim.model.key_paths import BadKeyPath, parse_key_path, resolve, set_value
+from memsgyro_sim.model.key_paths import (BadKeyPath, is_number, parse_key_path, resolve,
+                                          set_value)
 
 MODES = ('abs', 'rel')
 MAX_POINTS = 10_000_000
@@ -219,8 +220,7 @@ class SweepSpec:
         take (e.g. a relative change of a value the file leaves to another key)."""
         for p in self.params:
             for path, old in resolve(data, p.key):
-                if old is not None and (isinstance(old, bool)
-                                        or not isinstance(old, (int, float))):
+                if old is not None and not is_number(old):
                     raise BadKeyPath(f'--param {p.key}: {path} is {old!r}, not a number; a '
                                      'sweep sets numbers')
             set_value(data, p.key, 0.0 if p.change != 'set' else p.values[0], p.change)

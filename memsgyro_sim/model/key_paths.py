@@ -197,7 +197,8 @@ def get_value(data: dict, key_path: str) -> Any:
 
 # --- changes ----------------------------------------------------------------------------
 
-def _is_number(v) -> bool:
+def is_number(v) -> bool:
+    """A YAML number: an int or a float, not a bool."""
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
@@ -207,16 +208,16 @@ def _takes_int(ann) -> bool:
 
 def _new_value(path: tuple, old, ann, value, change: str):
     if change != 'set':
-        if not _is_number(old):
+        if not is_number(old):
             raise BadKeyPath(f'{path_text(path)}: a change {change!r} needs a number to change, '
                              f'but the value is {old!r}; set the value instead')
-        if not _is_number(value):
+        if not is_number(value):
             raise BadKeyPath(f'{path_text(path)}: change {value!r} is not a number')
         if change == 'relative' and old == 0:
             raise BadKeyPath(f'{path_text(path)}: its value is 0, which a relative change '
                              f'leaves at 0; change it by an absolute amount instead (abs:)')
         value = old * (1.0 + value) if change == 'relative' else old + value
-    if _takes_int(ann) and _is_number(value) and float(value).is_integer():
+    if _takes_int(ann) and is_number(value) and float(value).is_integer():
         return int(value)
     return value
 
