@@ -65,6 +65,11 @@ def _end_time(path: Union[str, Path]) -> Optional[int]:
     return end
 
 
+def _check_rate(rate: float) -> None:
+    if not rate > 0 or not math.isfinite(rate):
+        raise ValueError(f'--rate must be a finite number > 0; got {rate}')
+
+
 class Replayer:
     """Publishers for a recorded file's topics on ``node``, and the file as events."""
 
@@ -153,8 +158,7 @@ class Replayer:
 
     def play(self, rate: float = 1.0, loop: bool = False, ok=lambda: True) -> int:
         """Publish the events paced by log time / ``rate``; return the number published."""
-        if not rate > 0:
-            raise ValueError(f'--rate must be > 0; got {rate}')
+        _check_rate(rate)
         count = 0
         for _ in itertools.count() if loop else range(1):
             wall0 = t0 = None
@@ -183,8 +187,7 @@ def replay(path: Union[str, Path], rate: float = 1.0, clock_hz: Optional[float] 
     """
     if not (0 <= wait_s <= 3600):
         raise ValueError(f'--wait must be in [0, 3600] s; got {wait_s}')
-    if not rate > 0 or not math.isfinite(rate):
-        raise ValueError(f'--rate must be a finite number > 0; got {rate}')
+    _check_rate(rate)           # now, not after the discovery wait
     import rclpy
     from memsgyro_sim.ros.entry import run_node
     players = []
