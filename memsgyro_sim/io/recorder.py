@@ -478,6 +478,10 @@ class McapRecorder:
     def _mark_flushed_locked(self) -> None:
         self._unflushed = 0
         self._pending_since = None
+        self._count_flush_locked()
+
+    def _count_flush_locked(self) -> None:
+        """Bookkeeping of a flush that reached the OS: file size, count, wall time."""
         try:
             self._file_bytes = self._fh.tell()
         except (OSError, ValueError):
@@ -543,12 +547,7 @@ class McapRecorder:
                 continue
             with self._lock:
                 if self._writer is not None:
-                    try:
-                        self._file_bytes = self._fh.tell()
-                    except (OSError, ValueError):
-                        pass
-                    self._chunks_flushed += 1
-                    self._last_flush_wall = time.time()
+                    self._count_flush_locked()
 
     def _bag_metadata_yaml_locked(self) -> str:
         """Serialize BagMetadata (version 9) as rosbag2's update_metadata() does."""
