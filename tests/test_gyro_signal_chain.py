@@ -288,6 +288,19 @@ def test_a_set_point_the_supply_cannot_reach_is_refused_with_the_reachable_ampli
     assert np.mean(amp) == pytest.approx(reachable, rel=0.05)
 
 
+def test_an_undamped_drive_is_refused_by_name():
+    """Without its squeeze film midos_gyro has no damping at all (the model has no intrinsic
+    loss): the drive's Q is infinite, so is its gain at resonance. The budget and the
+    simulator say so, naming the key; it was a numpy LinAlgError from the singular solve."""
+    data = midos_data()
+    del data['squeeze_films']
+    dev = device_from_dict(data)
+    for build in (lambda: noise_budget(dev), lambda: GyroSimulator(dev, noise=False)):
+        with pytest.raises(ValueError, match=r"^gyro\.drive\.dof: the 'z' mode \(1966\.\d+ Hz\) "
+                                             r'has no damping \(Q .*squeeze_films'):
+            build()
+
+
 def _two_dof_response_ratio(f_hz, f_d, f_s, q_s):
     """SF(f) / SF(0) of an ideal 2-DOF gyro (physics.md section 5) for a rate modulated at
     f: the Coriolis input at w_d +- w_m through H(w) = 1 / (w_s^2 - w^2 + j w w_s / Q_s),

@@ -137,6 +137,11 @@ def _beyond_pull_in(dyn: Dynamics, cfg: GyroConfig, volts, error: NoEquilibrium)
             + ('; '.join(limits) or 'allowed: below pull-in'))
 
 
+# The lock frequency is found to 1e-12 of w_d, inside a bracket of w_d (1 +- 0.2 / Q): a
+# larger Q (no damping but round-off) cannot be resolved in double precision.
+MAX_DRIVE_Q = 1e12
+
+
 def _mode_near(all_modes, dof):
     found = [mo for mo in all_modes if mo.dominant_dof == dof and mo.frequency_hz > 0]
     if not found:
@@ -166,6 +171,13 @@ def gyro_response(dyn: Dynamics, drive_bias=None, sense_bias=None) -> GyroRespon
     all_modes = jacobian_modes(dyn, J)
     md = _mode_near(all_modes, cfg.drive.dof)
     ms = _mode_near(all_modes, cfg.sense.dof)
+    if not md.q < MAX_DRIVE_Q:
+        raise DeviceError(
+            f'gyro.drive.dof: the {cfg.drive.dof!r} mode ({md.frequency_hz:.6g} Hz) has no '
+            f'damping (Q {md.q:.3g}; allowed below {MAX_DRIVE_Q:.0e}), and a drive needs a '
+            'finite Q: its gain at resonance, the PLL\'s lock and the envelope time constant '
+            'follow from it. The model has no intrinsic loss (docs/noise.md): give the device '
+            'a squeeze film (squeeze_films) or a damper (bushings[].damping)')
 
     def drive_phasor(w):
         # z phasor under the force V_ac sin(phi) <-> phasor -j per volt.
