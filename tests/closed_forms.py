@@ -16,6 +16,11 @@ through it (`check_configuration`): under that mirror z and y are even and theta
 theta3 odd, so each pair decouples exactly (the beams' 6EI/L^2 tip moments and the r x F
 moments of their tip forces cancel between the two beams) and the guided 12EI/L^3 is
 exact for z and y, with no coupling correction.
+
+And the squeeze film of a rectangular plate: `film_single_series`, the linearised Reynolds
+problem solved as a single series (derived in tests/test_squeeze_film.py's docstring), an
+independent check of the double series the simulator sums (Blech 1983, Pan et al. 1998);
+and `biased_drive_mode`, the z mode with the drive electrode's bias spring and that film.
 """
 
 import math
@@ -23,6 +28,10 @@ import math
 import numpy as np
 
 DOFS = ('theta1', 'theta2', 'theta3', 'x', 'y', 'z')
+EPS0 = 8.8541878128e-12     # vacuum permittivity [F/m] (CODATA 2018)
+MU_AIR = 1.846e-5           # Pa s, air at 300 K (the films' default viscosity)
+LAMBDA_ATM = 0.068e-6       # m, air's mean free path at 1 atm (Veijola et al. 1995)
+P_ATM = 101325.0            # Pa
 
 
 def roark_J(a, b):
@@ -90,3 +99,74 @@ def natural_frequencies_hz(data):
     """{dof: sqrt(k / M) / 2 pi} for the decoupled DOFs above."""
     k, inert = stiffness_and_inertia(data)
     return {d: math.sqrt(k[d] / inert[d]) / (2 * math.pi) for d in DOFS}
+
+
+def _tanh_complex(z):
+    """tanh(z) for Re z >= 0 without overflow in cosh/sinh."""
+    e = np.exp(-2.0 * z)
+    return (1.0 - e) / (1.0 + e)
+
+
+def film_single_series(sigma, width, length, tilt, mu, p, h, terms=100000):
+    """(k, c) of a width x length plate's film at squeeze number sigma = 12 mu w W^2/(p h^2):
+    translation [N/m, N s/m] or tilt about the axis along `length` [N m/rad, N m s/rad]."""
+    if tilt:
+        m = 2.0 * np.arange(1, terms + 1)
+        scale, weight = p * width ** 3 * length / h, 2.0
+    else:
+        m = 2.0 * np.arange(terms) + 1.0
+        scale, weight = p * width * length / h, 8.0
+    # Work with kap^2 W^2 = i sigma; for sigma = 0 evaluate d/d(sigma) analytically instead.
+    mpi = m * np.pi
+    if sigma == 0.0:
+        beta_w = mpi
+        z = beta_w * length / (2.0 * width)
+        bracket = 1.0 - np.tanh(z) / z
+        dsum = np.sum(weight / (mpi ** 2 * beta_w ** 2) * bracket)  # d(k + i w c)/d(i sigma)
+        c = scale * dsum * 12.0 * mu * width ** 2 / (p * h * h)
+        return 0.0, float(c)
+    kap2w2 = 1j * sigma
+    beta_w = np.sqrt(kap2w2 + mpi ** 2)
+    z = beta_w * length / (2.0 * width)
+    bracket = 1.0 - _tanh_complex(z) / z
+    total = scale * np.sum(weight * kap2w2 / (mpi ** 2 * beta_w ** 2) * bracket)
+    omega = sigma * p * h * h / (12.0 * mu * width * width)
+    return float(total.real), float(total.imag / omega)
+
+
+def rarefied_viscosity(p, h):
+    """Veijola's mu / (1 + 9.638 Kn^1.159), Kn = lambda / h, lambda = lambda_atm p_atm / p
+    (physics.md section 3), for air at pressure p [Pa] in a gap h [m]."""
+    return MU_AIR / (1 + 9.638 * (LAMBDA_ATM * P_ATM / p / h) ** 1.159)
+
+
+def biased_drive_mode(data):
+    """(undamped angular frequency [rad/s], damping ratio) of the z mode of a midos_gyro-like
+    device at its drive bias V: the beams' k_z; the bottom electrode's parallel-plate spring
+    -eps A V^2 / (g - z0)^3 at the static sag z0, k_z z0 = eps A V^2 / (2 (g - z0)^2)
+    (physics.md section 1); the bottom film's spring and damping (`film_single_series`) at
+    the frequency of the unbiased suspension with that spring, where the simulator evaluates
+    a film whose `frequency` is unset."""
+    k, inert = stiffness_and_inertia(data)
+    m = inert['z']
+    (electrode,) = [e for e in data['electrodes'] if e['source'] == data['gyro']['drive']['source']]
+    (film,) = data['squeeze_films']
+    assert electrode['face'] == film['face'] == 'bottom' and 'frequency' not in film
+    area = math.prod(hi - lo for lo, hi in electrode['extent'].values())
+    g, v = electrode['gap'], data['gyro']['drive']['dc_bias']
+    z0 = 0.0
+    for _ in range(100):                            # fixed point: contracts by 2 % per pass
+        z0 = EPS0 * area * v ** 2 / (2 * (g - z0) ** 2) / k['z']
+    k_bias = k['z'] - EPS0 * area * v ** 2 / (g - z0) ** 3
+    p = data['environment']['pressure']
+    h = film['gap']
+    mu = rarefied_viscosity(p, h)
+    (x0, x1), (y0, y1) = film['extent']['x'], film['extent']['y']
+    width, length = min(x1 - x0, y1 - y0), max(x1 - x0, y1 - y0)
+    w_film, k_film = math.sqrt(k['z'] / m), 0.0
+    for _ in range(20):                             # fixed point: the film spring is 1.5e-4
+        sigma = 12 * mu * w_film * width ** 2 / (p * h ** 2)
+        k_film, c_film = film_single_series(sigma, width, length, False, mu, p, h)
+        w_film = math.sqrt((k['z'] + k_film) / m)
+    k_total = k_bias + k_film
+    return math.sqrt(k_total / m), c_film / (2 * math.sqrt(k_total * m))

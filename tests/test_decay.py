@@ -1,20 +1,30 @@
 """Seed paper section 3.1: the decay experiment on the torsion resonator.
 
-The paper: ringing at 1750 Hz, an amplitude decay of 97 % after 14 cycles and 0.008 s.
-Checked here: the measured frequency within 0.5 % of 1750 Hz, the ratio after 14 cycles
-0.03 +- 0.005, and, independently of the time run, the ratio predicted by the linearised
-model's damping ratio (modal analysis): exp(-2 pi N zeta / sqrt(1 - zeta^2)), within 5 %.
+The paper: ringing at 1750 Hz, an amplitude decay of 97 % after 14 cycles and 0.008 s. The
+device's dimensions were not published: its beam width is fitted to 1750 Hz and its
+`measured_loss` damper to the 97 % (config/devices/torsion_resonator.yaml), so
+`test_paper_numbers` checks that fit, not the model. The model is checked against closed
+forms computed here from the YAML numbers alone: the torsion mode k = 2 G J / L (Roark's
+J, tests/closed_forms.py), I_xx of the H outline as three extruded rectangles, damping
+from the damper plus the two bars' films (Veijola's rarefied viscosity, the independent
+single series `film_single_series`), and the ringdown exp(-2 pi N zeta / sqrt(1 - zeta^2))
+at the damped frequency. The time run agrees with them to 1.5e-6 (frequency) and 6e-6
+(ratio), the modal analysis to 1e-7; the tolerances, 1e-4 and 1e-3, leave room for the
+ringdown estimator (zero crossings and peaks of 60 samples per period) and the step
+(`test_step_size_converged`: halving it moves the ratio by less than 1e-3).
 """
 
 import math
 
 import numpy as np
 import pytest
+import yaml
 
+from closed_forms import film_single_series, rarefied_viscosity, roark_J
 from memsgyro_sim.analysis.decay import PAPER, decay_experiment, measure_ringdown
 from memsgyro_sim.analysis.modes import modes
 from memsgyro_sim.model.assembly import DeviceModel
-from memsgyro_sim.model.device import load_device
+from memsgyro_sim.model.device import load_device, resolve_device_path
 from memsgyro_sim.model.dynamics import Dynamics
 
 N = 14
@@ -36,7 +46,46 @@ def modal_ratio(zeta, cycles=N):
     return math.exp(-2 * math.pi * cycles * zeta / math.sqrt(1 - zeta ** 2))
 
 
+def closed_form_torsion_mode():
+    """(damped frequency [Hz], damping ratio) of the resonator's theta1 mode from the YAML."""
+    d = yaml.safe_load(resolve_device_path('torsion_resonator').read_text())
+    mat = d['materials']['silicon']
+    G = mat['youngs_modulus'] / (2 * (1 + mat['poisson_ratio']))
+    k = sum(G * roark_J(b['width'] / 2, b['thickness'] / 2)
+            / math.dist(b['frame_point'], b['body_point']) for b in d['beams'])
+    # The H: two 200 x 800 um bars and a 300 x 100 um cross bar, all centred on y = 0
+    # (asserted against the outline), extruded to the plate's thickness t.
+    xs = sorted({x for x, _ in d['body']['outline']['polygon']})
+    ys = sorted({y for _, y in d['body']['outline']['polygon']})
+    assert (xs, ys) == ([-350e-6, -150e-6, 150e-6, 350e-6], [-400e-6, -50e-6, 50e-6, 400e-6])
+    rho, t = d['body']['density'], d['body']['thickness']
+    rects = [(200e-6, 800e-6), (200e-6, 800e-6), (300e-6, 100e-6)]   # (along x, along y)
+    inertia = sum(rho * t * (a * b ** 3 / 12 + a * b * t ** 2 / 12) for a, b in rects)
+    w_n = math.sqrt(k / inertia)
+    c = d['bushings'][0]['damping'][3][3]
+    p = d['environment']['pressure']
+    for f in d['squeeze_films']:                     # tilt about x: width across it is y
+        h = f['gap']
+        mu = rarefied_viscosity(p, h)
+        across = f['extent']['y'][1] - f['extent']['y'][0]
+        along = f['extent']['x'][1] - f['extent']['x'][0]
+        sigma = 12 * mu * w_n * across ** 2 / (p * h ** 2)
+        c += film_single_series(sigma, across, along, True, mu, p, h)[1]
+    zeta = c / (2 * math.sqrt(k * inertia))
+    return w_n * math.sqrt(1 - zeta ** 2) / (2 * math.pi), zeta
+
+
+def test_decay_is_the_closed_form_torsion_mode(result, dyn):
+    f_d, zeta = closed_form_torsion_mode()
+    assert result.frequency_hz == pytest.approx(f_d, rel=1e-4)
+    assert result.amplitude_ratio == pytest.approx(modal_ratio(zeta), rel=1e-3)
+    m = modes(dyn)[0][0]
+    assert m.frequency_hz == pytest.approx(f_d, rel=1e-5)
+    assert m.damping_ratio == pytest.approx(zeta, rel=1e-5)
+
+
 def test_paper_numbers(result):
+    """The fit of the device to the paper's measurement (module docstring)."""
     print(f'decay: f = {result.frequency_hz:.3f} Hz, ratio after {N} cycles = '
           f'{result.amplitude_ratio:.5f} (peak ratio {result.falling.peak_ratio:.5f}), '
           f'{result.decay_percent:.3f} %, time = {result.time_s * 1e3:.4f} ms; rising edge '
@@ -53,18 +102,18 @@ def test_ratio_matches_modal_damping(result, dyn):
     """Time-domain envelope against the eigenvalues of the linearisation at 0 V."""
     m = modes(dyn)[0][0]
     assert m.dominant_dof == 'theta1'
-    assert result.amplitude_ratio == pytest.approx(modal_ratio(m.damping_ratio), rel=0.05)
-    assert result.falling.peak_ratio == pytest.approx(modal_ratio(m.damping_ratio), rel=0.05)
-    assert result.frequency_hz == pytest.approx(m.frequency_hz, rel=1e-3)
+    assert result.amplitude_ratio == pytest.approx(modal_ratio(m.damping_ratio), rel=1e-3)
+    assert result.falling.peak_ratio == pytest.approx(modal_ratio(m.damping_ratio), rel=1e-3)
+    assert result.frequency_hz == pytest.approx(m.frequency_hz, rel=1e-4)
 
 
 def test_rising_edge_matches_modes_at_voltage(result, dyn):
     """After the rising edge the plate rings about its tilted equilibrium at 10 V, where the
     electrostatic negative stiffness lowers the frequency: compare with modes at 10 V."""
     m = modes(dyn, np.array([10.0]))[0][0]
-    assert result.rising.frequency_hz == pytest.approx(m.frequency_hz, rel=1e-3)
+    assert result.rising.frequency_hz == pytest.approx(m.frequency_hz, rel=1e-4)
     assert result.rising.amplitude_ratio == pytest.approx(modal_ratio(m.damping_ratio),
-                                                          rel=0.05)
+                                                          rel=1e-3)
     assert result.rising.frequency_hz < result.frequency_hz
     assert result.rising.equilibrium < 0
     assert result.falling.equilibrium == pytest.approx(0.0, abs=1e-12)

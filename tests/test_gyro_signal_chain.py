@@ -15,7 +15,7 @@ import pytest
 from scipy.integrate import quad
 import yaml
 
-from closed_forms import stiffness_and_inertia
+from closed_forms import biased_drive_mode, stiffness_and_inertia
 from memsgyro_sim.analysis.gyro_response import gyro_response
 from memsgyro_sim.analysis.noise_budget import noise_budget
 from memsgyro_sim.model.assembly import DeviceModel
@@ -66,16 +66,37 @@ def test_scale_factor_matches_the_closed_form_sense_amplitude(rate_steps):
         x0 = mean['drive_amplitude']
         y0 = 2 * w * x0 * w_d / abs(w_s ** 2 - w_d ** 2)  # Q_s ~ 7e6: its term is 1e-14
         measured = mean['rate'] * sim.scale_factor           # demodulated sense amplitude [m]
-        # 1 % (issue 3); the model differs from the 2-DOF closed form only by couplings that
-        # vanish by symmetry in midos_gyro, so it should agree far better.
-        assert measured == pytest.approx(y0, rel=0.01), (w, measured, y0)
+        # The model differs from the 2-DOF closed form only by couplings that vanish by
+        # symmetry in midos_gyro; measured within 3.4e-5, what is left of the output
+        # filter's and the loops' transients 40 ms after each step: 1e-3 (issue 3: 1 %).
+        assert measured == pytest.approx(y0, rel=1e-3), (w, measured, y0)
+
+
+def test_scale_factor_is_the_closed_form_at_the_set_point():
+    """The scale factor the output is divided by, 2 X_set w_d / |w_s^2 - w_d^2| (Q_s's term
+    is 1e-14): w_d the drive's z mode (closed_forms.biased_drive_mode; the PLL locks where
+    the phase is -90 degrees, at the undamped frequency), w_s the guided-beam sense mode.
+    Measured 6e-8 (w_d) and 1.2e-7 (the scale factor, where an error of w_d counts
+    1 + 2 w_d^2 / (w_s^2 - w_d^2) = 2.2 times): tolerances 1e-6."""
+    data = midos_data()
+    sim = GyroSimulator('midos_gyro', seed=0, noise=False)
+    k, inert = stiffness_and_inertia(data)
+    w_s = math.sqrt(k['y'] / inert['y'])
+    w_d, _ = biased_drive_mode(data)
+    x_set = data['gyro']['drive']['amplitude_setpoint']
+    assert sim.response.drive_frequency == pytest.approx(w_d / (2 * math.pi), rel=1e-6)
+    assert sim.scale_factor == pytest.approx(2 * x_set * w_d / abs(w_s ** 2 - w_d ** 2),
+                                             rel=1e-6)
 
 
 def test_rate_output_is_linear_over_full_scale(rate_steps):
+    """The gain rate out / rate in: 1 to the drive's amplitude-dependent frequency shift
+    (< 2e-4, test_pll_and_agc_lock...), which moves the scale factor 2.2 times that
+    (measured 3.9e-4): 1e-3."""
     _, _, steps = rate_steps
     gains = [mean['rate'] / w for w, mean, _ in steps if w != 0.0]
     assert np.ptp(gains) / np.mean(gains) < 0.005, gains
-    assert abs(np.mean(gains) - 1.0) < 0.01
+    assert abs(np.mean(gains) - 1.0) < 1e-3
 
 
 def test_pll_and_agc_lock_from_rest_and_hold_through_rate_steps(rate_steps):

@@ -18,9 +18,14 @@ would reach. The same device without its film has no known difference at all, so
 tolerance is 1e-6 (measured: 2e-9): tight enough that e.g. a dropped (1 - b^4/12a^4) term
 of Roark's J (-0.4 % in f_theta1) fails, which 0.5 % would let through.
 
-Table 2 (seed paper, measured z 1.992 kHz, y 3.224 kHz): within 3 %. The beam width and
-length in the YAML were fitted to these two numbers with the same rigid-mass closed form,
-so this checks the fit, not an independent prediction. Both the model and the closed forms
+At the drive's 5 V bias, the z mode against the closed form with the electrode's spring and
+the film's (closed_forms.biased_drive_mode): measured 6e-8 in frequency and 1.6e-7 in
+damping, so 1e-6 and 1e-5 (a film damping off by 0.1 % fails).
+
+Table 2 (seed paper, measured z 1.992 kHz, y 3.224 kHz): within 0.5 %. The beam width and
+length in the YAML were fitted to these two numbers with the same rigid-mass closed form
+(the model is -0.18 % and -0.09 % off them: the fitted dimensions are rounded), so this
+checks the fit, not an independent prediction. Both the model and the closed forms
 leave out the beams' own mass (9 % of the proof mass; about 13/35 of it moves with a
 guided tip, which would lower f_z by about 1.7 %).
 """
@@ -31,7 +36,7 @@ import numpy as np
 import pytest
 import yaml
 
-from closed_forms import natural_frequencies_hz, roark_J
+from closed_forms import biased_drive_mode, natural_frequencies_hz, roark_J
 from memsgyro_sim.analysis.modes import modes
 from memsgyro_sim.model.assembly import DeviceModel
 from memsgyro_sim.model.device import device_from_dict, resolve_device_path
@@ -40,7 +45,7 @@ from memsgyro_sim.model.dynamics import Dynamics
 TABLE2_HZ = {'z': 1992.0, 'y': 3224.0}      # seed paper, Table 2, measured
 SPEC_TOL = 0.005                            # issue 2 section 6
 FILM_FREE_TOL = 1e-6
-TABLE2_TOL = 0.03
+TABLE2_TOL = 0.005
 
 
 @pytest.fixture(scope='module')
@@ -92,6 +97,20 @@ def test_film_spring_raises_z_slightly(data, bundled_modes):
     """The bundled z mode sits above the closed form (the film adds a spring), by < 1e-3."""
     shift = bundled_modes['z'] / natural_frequencies_hz(data)['z'] - 1
     assert 0 < shift < 1e-3
+
+
+def test_biased_drive_mode_vs_closed_form(data):
+    """The z mode at the drive bias: beams, the electrode's negative spring, Blech's film."""
+    dyn = Dynamics(DeviceModel.from_device(device_from_dict(data, 'midos')))
+    volts = np.zeros(dyn.n_sources)
+    volts[dyn.model.source_index(data['gyro']['drive']['source'])] = data['gyro']['drive']['dc_bias']
+    (z_mode,) = [m for m in modes(dyn, volts)[0] if m.dominant_dof == 'z']
+    w_n, zeta = biased_drive_mode(data)
+    damped_hz = w_n * np.sqrt(1 - zeta ** 2) / (2 * np.pi)
+    print(f'z at the bias: model {z_mode.frequency_hz:.6f} Hz zeta {z_mode.damping_ratio:.6e}, '
+          f'closed form {damped_hz:.6f} Hz zeta {zeta:.6e}')
+    assert z_mode.frequency_hz == pytest.approx(damped_hz, rel=1e-6)
+    assert z_mode.damping_ratio == pytest.approx(zeta, rel=1e-5)
 
 
 @pytest.mark.parametrize('dof', ['z', 'y'])

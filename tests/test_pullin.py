@@ -4,7 +4,12 @@ The reference is computed here, independently of the simulator, from physics.md 
 (Degani et al. 1998): g(phi, beta), the pull-in condition phi g'(phi) = 3 g(phi) solved by
 brentq, V_PI = gamma sqrt(2 k d^3 / (eps0 w a2^3)) and theta_PI = phi d / a2, with d, w, a2,
 beta read from the device YAML and k = 2 G J / L from the torsion bars' dimensions (Roark's
-J of a rectangle written out below). Tolerances: voltage 0.5 %, angle 2 %.
+J of a rectangle written out below). The 6-DOF model also lets the plate sink and the bars
+bend under the net electrostatic force, which the 1-DOF model leaves out: measured, the
+static fold lies 5e-5 (voltage) and 7e-5 (angle) from the reference, the dynamic method's
+voltage 1.4e-4. Tolerances: 5e-4 on the voltage for both methods and on the static angle;
+the dynamic angle, the last run that held at the end of its hold, is still creeping
+towards the fold there (+1.6e-3 after 60 periods, +3e-4 after 240): 5e-3.
 """
 
 import math
@@ -25,7 +30,7 @@ from memsgyro_sim.model.dynamics import Dynamics
 from memsgyro_sim.sim.gyro import GyroSimulator
 
 EPS0 = 8.8541878128e-12     # vacuum permittivity [F/m] (CODATA 2018)
-V_TOL, ANGLE_TOL = 0.005, 0.02
+V_TOL, ANGLE_TOL, DYNAMIC_ANGLE_TOL = 5e-4, 5e-4, 5e-3
 
 
 def g(phi, beta):
@@ -129,7 +134,7 @@ def test_dynamic_pullin_vs_analytic(dyn, yaml_data, electrode, beta):
           f'{abs(r.displacement) * 1e3:.4f} mrad {r.voltage_v:.4f} V')
     assert r.dof == 'theta1' and r.method == 'dynamic'
     assert r.voltage_v == pytest.approx(v, rel=V_TOL)
-    assert abs(r.displacement) == pytest.approx(theta, rel=ANGLE_TOL)
+    assert abs(r.displacement) == pytest.approx(theta, rel=DYNAMIC_ANGLE_TOL)
 
 
 def test_electrodes_tilt_opposite_ways(dyn):

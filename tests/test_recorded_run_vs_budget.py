@@ -2,9 +2,12 @@
 
 `memsgyro simulate --out RUN.mcap` records the gyro node's topics without a ROS graph;
 `memsgyro analyze` reads the file back and fits the Allan deviation. Its ARW must agree
-with the linearised noise budget within 15 % (issue 5): over 12 s of 1 kHz output the
-overlapping Allan deviation at tau = 1 s has about 2 x 12 equivalent degrees of freedom at
-its fitted white-noise line, so the fitted ARW scatters by a few percent.
+with the linearised noise budget within 15 % (issue 5). Measured over the seeds 11-35 of
+this run: the fitted ARW scattered by 3.4 % (1 sigma) about a mean 2.4 % below the budget
+(the fit, started past the output filter's hump, reads N 0-2 % low: docs/noise.md), so
+15 % is 3.7 sigma from that mean; 2 of the 25 records showed no -1/2 region at all (no
+ARW, its bound instead; pure white noise of the same length and filter: 1 in 100). The
+seed is fixed: 11 gives -3.3 %.
 """
 
 import json

@@ -26,6 +26,8 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
+from closed_forms import film_single_series
+
 from memsgyro_sim.model import squeeze_film as sf
 
 # A representative air film: viscosity, 1 atm, 2 um gap, 100 um plate side.
@@ -40,36 +42,9 @@ def omega_for_sigma(sigma, width=W, mu=MU, p=P_ATM, h=GAP):
     return sigma * p * h * h / (12.0 * mu * width * width)
 
 
-def _tanh_complex(z):
-    """tanh(z) for Re z >= 0 without overflow in cosh/sinh."""
-    e = np.exp(-2.0 * z)
-    return (1.0 - e) / (1.0 + e)
-
-
-def single_series(sigma, width, length, tilt, mu=MU, p=P_ATM, h=GAP, terms=100000):
-    """Independent single-series solution (module docstring): returns (k, c)."""
-    if tilt:
-        m = 2.0 * np.arange(1, terms + 1)
-        scale, weight = p * width ** 3 * length / h, 2.0
-    else:
-        m = 2.0 * np.arange(terms) + 1.0
-        scale, weight = p * width * length / h, 8.0
-    # Work with kap^2 W^2 = i sigma; for sigma = 0 evaluate d/d(sigma) analytically instead.
-    mpi = m * np.pi
-    if sigma == 0.0:
-        beta_w = mpi
-        z = beta_w * length / (2.0 * width)
-        bracket = 1.0 - np.tanh(z) / z
-        dsum = np.sum(weight / (mpi ** 2 * beta_w ** 2) * bracket)  # d(k + i w c)/d(i sigma)
-        c = scale * dsum * 12.0 * mu * width ** 2 / (p * h * h)
-        return 0.0, float(c)
-    kap2w2 = 1j * sigma
-    beta_w = np.sqrt(kap2w2 + mpi ** 2)
-    z = beta_w * length / (2.0 * width)
-    bracket = 1.0 - _tanh_complex(z) / z
-    total = scale * np.sum(weight * kap2w2 / (mpi ** 2 * beta_w ** 2) * bracket)
-    omega = omega_for_sigma(sigma, width, mu, p, h)
-    return float(total.real), float(total.imag / omega)
+def single_series(sigma, width, length, tilt, mu=MU, p=P_ATM, h=GAP):
+    """closed_forms.film_single_series for this module's air film: (k, c)."""
+    return film_single_series(sigma, width, length, tilt, mu, p, h)
 
 
 def tanh_sum_translation(aspect):

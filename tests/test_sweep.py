@@ -394,6 +394,6 @@ def test_time_domain_noise_matches_the_budget():
     assert row['td_rate_noise_density_rad_s_rthz'] == pytest.approx(
         row['rate_noise_density_rad_s_rthz'], rel=0.3)
     # The demodulator divides by the linearised scale factor: a 1 rad/s step reads 1 rad/s
-    # to within the noise of the mean (n / sqrt(0.3 s) / 1 rad/s ~ 0.3 %) and 5 % of model
-    # error allowed.
-    assert abs(row['td_scale_factor_error']) < 0.05
+    # to within the difference of two means of the noise (n sqrt(2 / 0.3 s) / 1 rad/s ~
+    # 0.4 %, 1 sigma) and the scale factor's 4e-4 (test_gyro_signal_chain): 2 %, 5 sigma.
+    assert abs(row['td_scale_factor_error']) < 0.02

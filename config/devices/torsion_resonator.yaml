@@ -9,8 +9,8 @@ sources: >
   Measured (seed paper 3.1): torsion mode 1750 Hz; the amplitude decays by 97 % within 14
   cycles at 10 mTorr, i.e. damping ratio zeta = 0.03983 (ln(1/0.03) = 2 pi 14 zeta /
   sqrt(1 - zeta^2)). The device's dimensions were not published, so the H outline,
-  thickness, gap and beam length are assumed; the beam width (3.844 um) is fitted to the
-  1750 Hz torsion mode (k = 2 G J / L with Roark's J). At 10 mTorr the rarefied squeeze film
+  thickness, gap and beam length are assumed; the beam width (3.8461 um) is fitted to the
+  1750 Hz ringing, the torsion mode's damped frequency (k = 2 G J / L with Roark's J). At 10 mTorr the rarefied squeeze film
   under the bars gives a damping ratio of only about 1e-5 (Veijola's mu_eff, physics.md
   section 3), far below what was measured, so the measured decay cannot come from the gas:
   the `measured_loss` bushing is a viscous torsional damper fitted to the measured decay
@@ -41,13 +41,13 @@ beams:
   - name: beam_left
     frame_point: [-850.0e-6, 0.0, 15.0e-6]
     body_point: [-350.0e-6, 0.0, 15.0e-6]
-    width: 3.844e-6
+    width: 3.8461e-6
     thickness: 30.0e-6
     material: silicon
   - name: beam_right
     frame_point: [850.0e-6, 0.0, 15.0e-6]
     body_point: [350.0e-6, 0.0, 15.0e-6]
-    width: 3.844e-6
+    width: 3.8461e-6
     thickness: 30.0e-6
     material: silicon
 squeeze_films:
@@ -79,6 +79,6 @@ bushings:
       - [0, 0, 0, 0, 0, 0]
       - [0, 0, 0, 0, 0, 0]
       - [0, 0, 0, 0, 0, 0]
-      - [0, 0, 0, 1.0475e-12, 0, 0]
+      - [0, 0, 0, 1.0484e-12, 0, 0]
       - [0, 0, 0, 0, 0, 0]
       - [0, 0, 0, 0, 0, 0]

@@ -333,8 +333,10 @@ class SqueezeFilm(FacePatch):
     rarefaction: StrictBool = Field(True, description='Veijola effective viscosity on/off')
     slide_damping: StrictBool = Field(True, description='Couette damping of in-plane motion')
     frequency: Optional[Real] = Field(None, gt=0, le=1e9, json_schema_extra=unit('Hz'),
-                                      description='operating frequency; default: the mode '
-                                      'that moves the film most')
+                                      description='frequency its spring and damping are '
+                                      'evaluated at; default: the undamped frequency of the '
+                                      'mode that moves the film most, electrode biases left '
+                                      'out (midos_gyro: 1.1 % above its biased drive)')
 
 
 class Electrode(FacePatch):
