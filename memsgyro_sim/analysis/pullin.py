@@ -136,8 +136,11 @@ def dynamic_pullin(dyn: Dynamics, electrode: str, rel_tol: float = 2e-6,
     Trial voltages double from 1 V until a run snaps, then the bracket is bisected to
     rel_tol. Each run starts from the previous stable steady state and ramps linearly over
     `periods_ramp` periods of the lowest mode (quasi-static, so no dynamic overshoot), then
-    holds for `periods_hold`. The displacement reported is the dominant coordinate's steady
-    value in the last stable run.
+    holds for `periods_hold`. The displacement reported is the dominant coordinate's value at
+    the end of the last run that held. Within rel_tol of the fold that run is still creeping
+    when its hold ends (the approach slows there), so the value can lie past the fold's:
+    torsion_actuator's 'outer' gives 1.6e-3 more than the static fold's angle at the default
+    hold, 3e-4 at 240 periods; the voltage is the same to 2e-6 either way.
     """
     _source_volts(dyn, electrode, 1.0)
     source = dyn.model.electrode_sources()[electrode]
