@@ -149,7 +149,8 @@ def biased_drive_mode(data):
     a film whose `frequency` is unset."""
     k, inert = stiffness_and_inertia(data)
     m = inert['z']
-    (electrode,) = [e for e in data['electrodes'] if e['source'] == data['gyro']['drive']['source']]
+    source = data['gyro']['drive']['source']
+    (electrode,) = [e for e in data['electrodes'] if e['source'] == source]
     (film,) = data['squeeze_films']
     assert electrode['face'] == film['face'] == 'bottom' and 'frequency' not in film
     area = math.prod(hi - lo for lo, hi in electrode['extent'].values())

@@ -112,7 +112,7 @@ def test_oadev_matches_independent_estimator_and_ci_brackets(white):
     for m in (1, 10, 100, 1000, 10000):
         i = int(np.argmin(np.abs(res.taus_s - m / FS_W)))
         assert res.taus_s[i] == pytest.approx(m / FS_W)
-        assert res.adev_rad_s[i] == pytest.approx(oadev_numpy(rate, FS_W, m), rel=1e-9)
+        assert res.adev_rad_s[i] == pytest.approx(oadev_numpy(rate, FS_W, m), rel=1e-9, abs=0)
     assert np.all(res.adev_low_rad_s < res.adev_rad_s)
     assert np.all(res.adev_rad_s < res.adev_high_rad_s)
     # default grid: ~10 per decade, up to N/10 samples
@@ -280,7 +280,7 @@ def test_kalibr_yaml_gyro_terms(combined):
     assert d['gyroscope_noise_density'] == pytest.approx(sigma_1s, rel=half + k_share)
     assert d['gyroscope_noise_density'] == pytest.approx(terms.arw_rad_s_rthz, rel=1e-8)
     assert d['gyroscope_random_walk'] == pytest.approx(terms.rate_random_walk_rad_s2_rthz,
-                                                       rel=1e-8)
+                                                       rel=1e-8, abs=0)
     assert d['update_rate'] == FS_C
     assert d['rostopic'] == '/gyro/imu'
     assert d['accelerometer_noise_density'] == ACCEL_PLACEHOLDER['accelerometer_noise_density']
@@ -297,7 +297,7 @@ def test_kalibr_discrete_sigma_is_sample_std(white):
     text = kalibr_imu_yaml(terms, FS_W, '/imu')
     assert 'UPPER BOUND' in text
     assert d['gyroscope_random_walk'] == pytest.approx(
-        terms.rate_random_walk_upper_bound_rad_s2_rthz, rel=1e-8)
+        terms.rate_random_walk_upper_bound_rad_s2_rthz, rel=1e-8, abs=0)
 
 
 def test_kalibr_accel_and_errors(white, flicker):
@@ -362,10 +362,10 @@ def test_plot_not_identified_terms_are_stated(white, tmp_path):
 
 def test_unit_conversions_by_hand():
     # 1 deg/sqrt(h) = pi/180 rad / sqrt(3600 s) = pi/180/60 rad/sqrt(s)
-    assert A.arw_deg_rth_to_rad_rts(1.0) == pytest.approx(math.pi / 180.0 / 60.0, rel=1e-15)
-    assert A.arw_rad_rts_to_deg_rth(math.pi / 180.0 / 60.0) == pytest.approx(1.0, rel=1e-15)
+    assert A.arw_deg_rth_to_rad_rts(1.0) == pytest.approx(math.pi / 180.0 / 60.0, rel=1e-15, abs=0)
+    assert A.arw_rad_rts_to_deg_rth(math.pi / 180.0 / 60.0) == pytest.approx(1.0, rel=1e-15, abs=0)
     # 1 deg/h = pi/180/3600 rad/s = 4.8481e-6 rad/s
-    assert A.rad_s_to_deg_h(math.pi / 180.0 / 3600.0) == pytest.approx(1.0, rel=1e-15)
+    assert A.rad_s_to_deg_h(math.pi / 180.0 / 3600.0) == pytest.approx(1.0, rel=1e-15, abs=0)
     assert A.rad_s_to_deg_h(4.8481368e-6) == pytest.approx(1.0, rel=1e-7)
     # 1 deg/h/sqrt(h) = pi/180/3600/60 rad/s/sqrt(s)
     assert A.rrw_rad_s2_rthz_to_deg_h_rth(math.pi / 180 / 3600 / 60) == pytest.approx(1.0)

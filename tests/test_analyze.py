@@ -311,9 +311,9 @@ def test_step_fit_errors_match_the_closed_form_and_settling_matters():
     w = np.array([p.truth_rad_s for p in plateaus])
     wbar = np.sum(T * w) / np.sum(T)
     sxx = np.sum(T * (w - wbar) ** 2)
-    assert cal.scale_factor_sigma == pytest.approx(N_TWO / math.sqrt(sxx), rel=1e-9)
+    assert cal.scale_factor_sigma == pytest.approx(N_TWO / math.sqrt(sxx), rel=1e-9, abs=0)
     assert cal.bias_sigma_rad_s == pytest.approx(
-        N_TWO * math.sqrt(1.0 / np.sum(T) + wbar ** 2 / sxx), rel=1e-9)
+        N_TWO * math.sqrt(1.0 / np.sum(T) + wbar ** 2 / sxx), rel=1e-9, abs=0)
     assert abs(cal.scale_factor - SF_TRUE) <= 3.0 * cal.scale_factor_sigma
     assert abs(cal.bias_rad_s - B_TRUE) <= 3.0 * cal.bias_sigma_rad_s
     # a slow output: the settling allowance matters
@@ -349,8 +349,8 @@ def test_zero_rate_and_single_level_runs():
     cal = fit_steps(settled_plateaus(t, y, t, np.zeros_like(t))[0], FS, N_TWO)
     assert cal.scale_factor is None and 'bias only' in cal.reason
     # bias = mean of the settled samples (the first 1 s dropped), +- N / sqrt(T)
-    assert cal.bias_rad_s == pytest.approx(np.mean(y[100:]), rel=1e-12)
-    assert cal.bias_sigma_rad_s == pytest.approx(N_TWO / math.sqrt(19.0), rel=1e-9)
+    assert cal.bias_rad_s == pytest.approx(np.mean(y[100:]), rel=1e-12, abs=0)
+    assert cal.bias_sigma_rad_s == pytest.approx(N_TWO / math.sqrt(19.0), rel=1e-9, abs=0)
     cal = fit_steps(settled_plateaus(t, y, t, np.full_like(t, 0.3))[0], FS, N_TWO)
     assert cal.scale_factor is None and cal.bias_rad_s is None
     assert 'cannot be separated' in cal.reason
@@ -423,7 +423,7 @@ def test_device_metadata_gives_the_physics_prediction(tmp_path, capsys):
     assert code == 0, err
     d = json.loads(out)
     expected = noise_budget(load_device('midos_gyro'), 25.0).to_dict()
-    assert d['prediction']['mdr_rad_s'] == pytest.approx(expected['mdr_rad_s'], rel=1e-12)
+    assert d['prediction']['mdr_rad_s'] == pytest.approx(expected['mdr_rad_s'], rel=1e-12, abs=0)
     assert d['prediction']['bandwidth_hz'] == 25.0 and d['prediction_reason'] is None
     assert d['bias_rad_s'] is None and d['truth_topic'] is None
     code, out, err = run_cli(capsys, path)

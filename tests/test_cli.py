@@ -195,7 +195,7 @@ def test_simulate_npz_and_csv(capsys, tmp_path):
     assert list(d['names']) == HEADER[1:]
     assert d['t'][-1] == pytest.approx(1e-3)
     # The drive electrode moves z; the summary is the max over the written series.
-    assert summary['max_abs']['z'] == pytest.approx(np.abs(d['y'][:, 5]).max())
+    assert summary['max_abs']['z'] == pytest.approx(np.abs(d['y'][:, 5]).max(), rel=1e-12, abs=0)
     assert summary['max_abs']['z'] > 0
 
     code, out, _ = run(capsys, *args, '--out', str(tmp_path / 'run.csv'))

@@ -448,7 +448,8 @@ def _direct_body() -> dict:
 
 def test_direct_body_is_accepted(write):
     dev = load_device(write(mutated('midos_gyro', body=_direct_body())))
-    assert dev.body.outline is None and dev.body.mass == pytest.approx(2330 * 1.2e-3 ** 2 * 2e-5)
+    assert dev.body.outline is None and dev.body.mass == pytest.approx(2330 * 1.2e-3 ** 2 * 2e-5,
+                                                                       rel=1e-12, abs=0)
 
 
 def test_body_given_both_ways(write):

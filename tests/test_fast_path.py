@@ -136,7 +136,7 @@ def test_untilted_plate_force_is_the_parallel_plate_closed_form(midos_dyn):
     F, _ = electrostatic_load(rows(np.eye(3)), (0.0, 0.0, dz), el.kernel_args,
                               np.array([7.0, 0.0]), 0.025)
     area, gap = 1e-3 * 1e-3, 10e-6 + dz
-    assert F[2] == pytest.approx(-EPS0 * area * 49.0 / (2 * gap ** 2), rel=1e-14)
+    assert F[2] == pytest.approx(-EPS0 * area * 49.0 / (2 * gap ** 2), rel=1e-14, abs=0)
 
 
 def test_min_gap_fraction_is_the_corner_minimum(midos_dyn):

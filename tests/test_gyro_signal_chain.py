@@ -69,7 +69,7 @@ def test_scale_factor_matches_the_closed_form_sense_amplitude(rate_steps):
         # The model differs from the 2-DOF closed form only by couplings that vanish by
         # symmetry in midos_gyro; measured within 3.4e-5, what is left of the output
         # filter's and the loops' transients 40 ms after each step: 1e-3 (issue 3: 1 %).
-        assert measured == pytest.approx(y0, rel=1e-3), (w, measured, y0)
+        assert measured == pytest.approx(y0, rel=1e-3, abs=0), (w, measured, y0)
 
 
 def test_scale_factor_is_the_closed_form_at_the_set_point():
@@ -86,7 +86,7 @@ def test_scale_factor_is_the_closed_form_at_the_set_point():
     x_set = data['gyro']['drive']['amplitude_setpoint']
     assert sim.response.drive_frequency == pytest.approx(w_d / (2 * math.pi), rel=1e-6)
     assert sim.scale_factor == pytest.approx(2 * x_set * w_d / abs(w_s ** 2 - w_d ** 2),
-                                             rel=1e-6)
+                                             rel=1e-6, abs=0)
 
 
 def test_rate_output_is_linear_over_full_scale(rate_steps):
@@ -178,7 +178,7 @@ def test_zero_rate_noise_matches_the_budget(source):
     # 15 % (issue 3): 1.5 s of a 100 Hz-wide output holds ~300 independent samples, so the
     # standard deviation itself scatters by ~4 %.
     assert np.std(s.rate) == pytest.approx(expected, rel=0.15)
-    assert sim.rate_variance == pytest.approx(expected ** 2, rel=1e-3)
+    assert sim.rate_variance == pytest.approx(expected ** 2, rel=1e-3, abs=0)
 
 
 def test_brownian_rate_noise_does_not_depend_on_the_step():

@@ -70,7 +70,7 @@ def test_roark_half_side_form_equals_full_side_form():
     """The half-side form of closed_forms.py equals Roark's full-side form (2a x 2b)."""
     a, b = 16.2e-6, 10e-6
     full = (2 * a) * (2 * b) ** 3 * (1 / 3 - 0.21 * (b / a) * (1 - b ** 4 / (12 * a ** 4)))
-    assert roark_J(a, b) == pytest.approx(full, rel=1e-14)
+    assert roark_J(a, b) == pytest.approx(full, rel=1e-14, abs=0)
 
 
 @pytest.mark.parametrize('dof', ['z', 'y', 'theta1', 'theta2', 'theta3', 'x'])
@@ -103,7 +103,8 @@ def test_biased_drive_mode_vs_closed_form(data):
     """The z mode at the drive bias: beams, the electrode's negative spring, Blech's film."""
     dyn = Dynamics(DeviceModel.from_device(device_from_dict(data, 'midos')))
     volts = np.zeros(dyn.n_sources)
-    volts[dyn.model.source_index(data['gyro']['drive']['source'])] = data['gyro']['drive']['dc_bias']
+    drive = data['gyro']['drive']
+    volts[dyn.model.source_index(drive['source'])] = drive['dc_bias']
     (z_mode,) = [m for m in modes(dyn, volts)[0] if m.dominant_dof == 'z']
     w_n, zeta = biased_drive_mode(data)
     damped_hz = w_n * np.sqrt(1 - zeta ** 2) / (2 * np.pi)

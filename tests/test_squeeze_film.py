@@ -63,9 +63,9 @@ def tanh_sum_tilt(aspect):
 
 def test_mean_free_path_scales_inversely_with_pressure():
     # lambda0 p0 / p is exact arithmetic; 10 mTorr = 1.33322 Pa gives ~5.2 mm (physics.md).
-    assert sf.mean_free_path(0.068e-6, P_ATM, P_ATM) == pytest.approx(0.068e-6, rel=1e-15)
+    assert sf.mean_free_path(0.068e-6, P_ATM, P_ATM) == pytest.approx(0.068e-6, rel=1e-15, abs=0)
     lam = sf.mean_free_path(0.068e-6, P_ATM, 10e-3 * P_ATM / 760.0)
-    assert lam == pytest.approx(0.068e-6 * 760.0 / 10e-3, rel=1e-12)
+    assert lam == pytest.approx(0.068e-6 * 760.0 / 10e-3, rel=1e-12, abs=0)
     assert round(lam * 1e3, 1) == 5.2
 
 
@@ -90,14 +90,15 @@ def test_rarefaction_continuum_limit():
 
 def test_squeeze_number_hand_value():
     # 12 * 1.8e-5 * 1e4 * (1e-4)^2 / (1e5 * (2e-6)^2) = 2.16e-8 / 4e-7 = 0.054 exactly.
-    assert sf.squeeze_number(1.8e-5, 1e4, 1e-4, 1e5, 2e-6) == pytest.approx(0.054, rel=1e-12)
+    assert sf.squeeze_number(1.8e-5, 1e4, 1e-4, 1e5, 2e-6) == pytest.approx(0.054, rel=1e-12,
+                                                                            abs=0)
     assert sf.squeeze_number(1.8e-5, 0.0, 1e-4, 1e5, 2e-6) == 0.0
 
 
 def test_slide_film_couette_hand_value():
     # 1.8e-5 Pa s * 1e-8 m^2 / 2e-6 m = 9e-8 N s/m; doubling the gap halves it.
-    assert sf.slide_film_damping(1.8e-5, 1e-8, 2e-6) == pytest.approx(9e-8, rel=1e-12)
-    assert sf.slide_film_damping(1.8e-5, 1e-8, 4e-6) == pytest.approx(4.5e-8, rel=1e-12)
+    assert sf.slide_film_damping(1.8e-5, 1e-8, 2e-6) == pytest.approx(9e-8, rel=1e-12, abs=0)
+    assert sf.slide_film_damping(1.8e-5, 1e-8, 4e-6) == pytest.approx(4.5e-8, rel=1e-12, abs=0)
 
 
 # ---------------------------------------------------------------- low-sigma (incompressible)
@@ -136,9 +137,9 @@ def test_long_tilting_plate_low_sigma():
     k, c = sf.tilt_coefficients(MU, P_ATM, W, length, GAP, 0.0)
     one_d = MU * length * W ** 5 / (60.0 * GAP ** 3)
     assert k == 0.0
-    assert c == pytest.approx(one_d, rel=5e-3)
+    assert c == pytest.approx(one_d, rel=5e-3, abs=0)
     corrected = one_d * (1.0 - 90.0 / math.pi ** 5 * (W / length) * tanh_sum_tilt(100.0))
-    assert c == pytest.approx(corrected, rel=1e-5)
+    assert c == pytest.approx(corrected, rel=1e-5, abs=0)
 
 
 def test_square_tilting_plate_low_sigma():
@@ -165,11 +166,11 @@ def test_double_series_matches_single_series(tilt, aspect, sigma):
     fun = sf.tilt_coefficients if tilt else sf.translation_coefficients
     k, c = fun(MU, P_ATM, W, length, GAP, omega)
     k_ref, c_ref = single_series(sigma, W, length, tilt)
-    assert c == pytest.approx(c_ref, rel=1e-4)
+    assert c == pytest.approx(c_ref, rel=1e-4, abs=0)
     if sigma == 0.0:
         assert k == 0.0
     else:
-        assert k == pytest.approx(k_ref, rel=1e-4)
+        assert k == pytest.approx(k_ref, rel=1e-4, abs=0)
 
 
 @pytest.mark.parametrize('tilt', [False, True])
@@ -182,7 +183,7 @@ def test_default_terms_converged_by_doubling(tilt, aspect, sigma):
     fun = sf.tilt_coefficients if tilt else sf.translation_coefficients
     k1, c1 = fun(MU, P_ATM, W, length, GAP, omega)
     k2, c2 = fun(MU, P_ATM, W, length, GAP, omega, terms=2 * sf.DEFAULT_TERMS)
-    assert c1 == pytest.approx(c2, rel=1e-4)
+    assert c1 == pytest.approx(c2, rel=1e-4, abs=0)
     assert k1 == pytest.approx(k2, rel=1e-4, abs=0.0)
 
 
@@ -263,7 +264,7 @@ def test_zero_omega_exact_incompressible_limit(fun):
     k1, c1 = fun(MU, P_ATM, W, 2 * W, GAP, omega_for_sigma(1e-9))
     assert k0 == 0.0
     assert math.isfinite(c0) and c0 > 0.0
-    assert c1 == pytest.approx(c0, rel=1e-12)
+    assert c1 == pytest.approx(c0, rel=1e-12, abs=0)
     # k / (omega c) ~ sigma / pi^2 ~ 1e-10 at sigma = 1e-9.
     assert 0.0 < k1 < 1e-8 * omega_for_sigma(1e-9) * c1
 

@@ -220,9 +220,9 @@ def test_mdr_metric_is_the_noise_budget_of_the_changed_device(tmp_path, data):
     nb = noise_budget(device_from_dict(data), 10.0)
     row = table.iloc[0]
     # 1e-12: WIDTH * (1 + 0.05) and WIDTH * 1.05 may differ in the last bit.
-    assert row['mdr_rad_s'] == pytest.approx(nb.mdr_rad_s, rel=1e-12)
+    assert row['mdr_rad_s'] == pytest.approx(nb.mdr_rad_s, rel=1e-12, abs=0)
     assert row['arw_deg_rth'] == pytest.approx(nb.arw_deg_rth, rel=1e-12)
-    assert row['scale_factor'] == pytest.approx(nb.scale_factor, rel=1e-12)
+    assert row['scale_factor'] == pytest.approx(nb.scale_factor, rel=1e-12, abs=0)
 
 
 # --- running: failures, Dask vs serial, resume -------------------------------------------------
