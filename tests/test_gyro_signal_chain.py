@@ -64,7 +64,7 @@ def test_scale_factor_matches_the_closed_form_sense_amplitude(rate_steps):
             continue
         w_d = 2 * math.pi * mean['drive_frequency']
         x0 = mean['drive_amplitude']
-        y0 = 2 * w * x0 * w_d / abs(w_s ** 2 - w_d ** 2)  # Q_s ~ 7e6: its term is 1e-14
+        y0 = 2 * w * x0 * w_d / abs(w_s ** 2 - w_d ** 2)  # Q_s ~ 5e5: its term 2e-12
         measured = mean['rate'] * sim.scale_factor           # demodulated sense amplitude [m]
         # The model differs from the 2-DOF closed form only by couplings that vanish by
         # symmetry in midos_gyro; measured within 3.4e-5, what is left of the output
@@ -74,7 +74,7 @@ def test_scale_factor_matches_the_closed_form_sense_amplitude(rate_steps):
 
 def test_scale_factor_is_the_closed_form_at_the_set_point():
     """The scale factor the output is divided by, 2 X_set w_d / |w_s^2 - w_d^2| (Q_s's term
-    is 1e-14): w_d the drive's z mode (closed_forms.biased_drive_mode; the PLL locks where
+    is 2e-12): w_d the drive's z mode (closed_forms.biased_drive_mode; the PLL locks where
     the phase is -90 degrees, at the undamped frequency), w_s the guided-beam sense mode.
     Measured 6e-8 (w_d) and 1.2e-7 (the scale factor, where an error of w_d counts
     1 + 2 w_d^2 / (w_s^2 - w_d^2) = 2.2 times): tolerances 1e-6."""

@@ -36,7 +36,8 @@ import numpy as np
 import pytest
 import yaml
 
-from closed_forms import biased_drive_mode, natural_frequencies_hz, roark_J
+from closed_forms import (biased_drive_mode, natural_frequencies_hz, roark_J,
+                          stiffness_and_inertia)
 from memsgyro_sim.analysis.modes import modes
 from memsgyro_sim.model.assembly import DeviceModel
 from memsgyro_sim.model.device import device_from_dict, resolve_device_path
@@ -112,6 +113,21 @@ def test_biased_drive_mode_vs_closed_form(data):
           f'closed form {damped_hz:.6f} Hz zeta {zeta:.6e}')
     assert z_mode.frequency_hz == pytest.approx(damped_hz, rel=1e-6)
     assert z_mode.damping_ratio == pytest.approx(zeta, rel=1e-5)
+
+
+def test_sense_mode_damping_is_the_rarefied_couette_film(data):
+    """y slides the bottom film over the substrate: c = mu_eff A / h with Veijola &
+    Turowski's Couette viscosity (Kn = 517 at 10 mTorr and 10 um), zeta = c / (2 sqrt(k m)):
+    measured 5e-11, so 1e-9."""
+    k, inert = stiffness_and_inertia(data)
+    (film,) = data['squeeze_films']
+    kn = 0.068e-6 * 101325.0 / data['environment']['pressure'] / film['gap']
+    mu = 1.846e-5 / (1 + 2 * kn + 0.2 * kn ** 0.788 * np.exp(-kn / 10))
+    area = np.prod([hi - lo for lo, hi in film['extent'].values()])
+    zeta = mu * area / film['gap'] / (2 * np.sqrt(k['y'] * inert['y']))
+    found, _ = modes(Dynamics(DeviceModel.from_device(device_from_dict(data, 'midos'))))
+    (y_mode,) = [m for m in found if m.dominant_dof == 'y']
+    assert y_mode.damping_ratio == pytest.approx(zeta, rel=1e-9, abs=0)
 
 
 @pytest.mark.parametrize('dof', ['z', 'y'])

@@ -95,6 +95,37 @@ def test_squeeze_number_hand_value():
     assert sf.squeeze_number(1.8e-5, 0.0, 1e-4, 1e5, 2e-6) == 0.0
 
 
+def test_couette_viscosity_hand_values_and_limits():
+    """Veijola & Turowski 2001, mu / (1 + 2 Kn + 0.2 Kn^0.788 exp(-Kn / 10)): by hand,
+    Kn = 1 gives 1 / (3 + 0.2 e^-0.1) = 0.3143698 and Kn = 10 gives
+    1 / (21 + 0.2 10^0.788 e^-1) = 0.0466166 of mu; Kn = 0, and rarefaction off, give mu."""
+    assert sf.couette_viscosity(MU, GAP, GAP) / MU == pytest.approx(0.3143698, rel=1e-6, abs=0)
+    assert sf.couette_viscosity(MU, 10 * GAP, GAP) / MU == pytest.approx(0.0466166, rel=1e-6,
+                                                                         abs=0)
+    assert sf.couette_viscosity(MU, 0.0, GAP) == MU
+    assert sf.couette_viscosity(MU, 1.0, GAP, rarefaction=False) == MU
+
+
+def test_couette_viscosity_reaches_the_free_molecular_shear():
+    """At Kn = 1e4 a plate sliding at U over the substrate feels the free-molecular shear
+    rho c_bar U / 4 = p sqrt(M / (2 pi R T)) U (kinetic theory, full accommodation), with
+    no viscosity in it: air (M = 28.965 g/mol) at 300 K, the viscosity 1.846e-5 Pa s and
+    mean free path 68 nm at 1 atm of the device defaults. Within 3 %: those two constants
+    make mu / (rho c_bar lambda) = 0.493 where the limit mu / (2 Kn) takes 1/2 (1.5 %)."""
+    mu, lam_atm, p_atm, T = 1.846e-5, 0.068e-6, 101325.0, 300.0
+    p = 1e-3
+    lam = lam_atm * p_atm / p
+    h = lam / 1e4
+    per_area = sf.slide_film_damping(sf.couette_viscosity(mu, lam, h), 1.0, h)
+    free_molecular = p * math.sqrt(0.028965 / (2 * math.pi * 8.314462618 * T))
+    assert per_area == pytest.approx(free_molecular, rel=0.03, abs=0)
+    # The squeeze-film formula, used for shear before, was 13 times too low at midos_gyro's
+    # Kn = 517 (1.333 Pa, 10 um): it is not a model of the Couette flow.
+    squeeze = sf.effective_viscosity(mu, lam_atm * p_atm / 1.333, 1e-5)
+    couette = sf.couette_viscosity(mu, lam_atm * p_atm / 1.333, 1e-5)
+    assert couette / squeeze == pytest.approx(13.0, rel=0.01)
+
+
 def test_slide_film_couette_hand_value():
     # 1.8e-5 Pa s * 1e-8 m^2 / 2e-6 m = 9e-8 N s/m; doubling the gap halves it.
     assert sf.slide_film_damping(1.8e-5, 1e-8, 2e-6) == pytest.approx(9e-8, rel=1e-12, abs=0)

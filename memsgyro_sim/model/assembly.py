@@ -183,11 +183,12 @@ class DeviceModel:
         cs = 0.0
         if f.slide_damping:
             area = l1 * l2
-            cs = sf.slide_film_damping(mu, area, f.gap)
+            mu_slide = sf.couette_viscosity(f.viscosity, lam, f.gap, f.rarefaction)
+            cs = sf.slide_film_damping(mu_slide, area, f.gap)
             C[AXES[a1], AXES[a1]] = C[AXES[a2], AXES[a2]] = cs
             # Couette shear of in-plane rotation: c = mu J_p / h, J_p = A (l1^2 + l2^2) / 12.
-            C[3 + axis, 3 + axis] = sf.slide_film_damping(mu, area * (l1 ** 2 + l2 ** 2) / 12,
-                                                          f.gap)
+            C[3 + axis, 3 + axis] = sf.slide_film_damping(
+                mu_slide, area * (l1 ** 2 + l2 ** 2) / 12, f.gap)
         self.el_K[idx] = K
         self.el_C[idx] = C
         return FilmCoefficients(f.name, mu, freqs[0], (freqs[1], freqs[2]), kn, cn, (k1, k2),

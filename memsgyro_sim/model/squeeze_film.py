@@ -8,7 +8,8 @@ Pure functions, SI units throughout (m, Pa, Pa s, rad/s). Formulas follow
   form used by Darling), giving a frequency-dependent spring k and damping c;
 * the same double series with m even for a plate tilting about its centre line
   (Pan et al. 1998);
-* gas rarefaction through an effective viscosity (Veijola et al. 1995);
+* gas rarefaction through an effective viscosity: Veijola et al. 1995 for the squeeze
+  (Poiseuille) flow, Veijola & Turowski 2001 for the slide (Couette) flow;
 * Couette slide-film damping for in-plane motion.
 
 The double series is written so that c never divides by omega: the factor
@@ -24,6 +25,7 @@ __all__ = [
     'DEFAULT_TERMS',
     'mean_free_path',
     'effective_viscosity',
+    'couette_viscosity',
     'squeeze_number',
     'translation_coefficients',
     'tilt_coefficients',
@@ -119,6 +121,20 @@ def effective_viscosity(viscosity: float, mean_free_path: float, gap: float,
     return mu / (1.0 + 9.638 * knudsen ** 1.159)
 
 
+def couette_viscosity(viscosity: float, mean_free_path: float, gap: float,
+                      rarefaction: bool = True) -> float:
+    """Veijola & Turowski 2001 rarefied Couette viscosity, Kn = lambda / gap:
+    mu / (1 + 2 Kn + 0.2 Kn^0.788 exp(-Kn / 10)); at large Kn it tends to mu / (2 Kn), the
+    free-molecular shear rho c_bar / 4 per unit velocity for mu = rho c_bar lambda / 2."""
+    mu = _check_positive('viscosity', viscosity, 'Pa s')
+    lam = _check_non_negative('mean_free_path', mean_free_path, 'm')
+    h = _check_positive('gap', gap, 'm')
+    if not rarefaction:
+        return mu
+    knudsen = lam / h
+    return mu / (1.0 + 2.0 * knudsen + 0.2 * knudsen ** 0.788 * math.exp(-knudsen / 10.0))
+
+
 def squeeze_number(viscosity_eff: float, omega: float, width: float, pressure: float,
                    gap: float) -> float:
     """Squeeze number sigma = 12 mu_eff omega W^2 / (p h^2) (Blech 1983)."""
@@ -175,7 +191,8 @@ def tilt_coefficients(viscosity_eff: float, pressure: float, width: float, lengt
 
 
 def slide_film_damping(viscosity_eff: float, area: float, gap: float) -> float:
-    """Couette slide-film damping c = mu_eff A / h for in-plane motion over the substrate."""
+    """Couette slide-film damping c = mu_eff A / h for in-plane motion over the substrate
+    (mu_eff from `couette_viscosity`)."""
     mu = _check_positive('viscosity_eff', viscosity_eff, 'Pa s')
     a = _check_positive('area', area, 'm^2')
     h = _check_positive('gap', gap, 'm')
