@@ -20,7 +20,6 @@ Python function `stub`, an implementation chosen at compile time from the argume
 """
 
 from hashlib import sha256
-import os
 from pathlib import Path
 import re
 
@@ -44,18 +43,6 @@ def kernel_by_type(stub):
     """Decorator: compile-time type dispatch for `stub` (inlined, same options as kernels)."""
     options = {k: v for k, v in _OPTIONS.items() if k != 'cache'}
     return overload(stub, inline='always', jit_options=options)
-
-
-def compiled(module: str, function: str) -> bool:
-    """Whether numba's cache holds ``function`` of kernel module ``module`` (a dotted path
-    below this package, e.g. 'sim.gyro_loop'), in the package's __pycache__ or under
-    NUMBA_CACHE_DIR: False means its first call compiles (minutes for the gyro loop)."""
-    source = Path(__file__).parent.joinpath(*module.split('.')).with_suffix('.py')
-    pattern = f'{source.stem}.{function}-*.nbi'
-    if any((source.parent / '__pycache__').glob(pattern)):
-        return True
-    root = os.environ.get('NUMBA_CACHE_DIR')
-    return bool(root) and any(Path(root).rglob(pattern))
 
 
 def drop_stale_caches(root: Path = Path(__file__).parent) -> list[str]:

@@ -45,12 +45,12 @@ def test_earth_rate_components(lat, az, expected):
 def test_earth_rate_at_a_mid_latitude():
     lat, az = math.radians(47.4), math.radians(30.0)
     w = earth_rate_vector(lat, az)
-    assert np.linalg.norm(w) == pytest.approx(OMEGA_E, rel=1e-12)
-    assert w[2] == pytest.approx(OMEGA_E * math.sin(lat), rel=1e-12)       # vertical
+    assert np.linalg.norm(w) == pytest.approx(OMEGA_E, rel=1e-12, abs=0)
+    assert w[2] == pytest.approx(OMEGA_E * math.sin(lat), rel=1e-12, abs=0)       # vertical
     # The horizontal part points north; x is az clockwise from north and y = z x x, so north
     # is cos(az) x + sin(az) y.
     north_in_sensor = np.array([math.cos(az), math.sin(az)])
-    assert w[:2] == pytest.approx(OMEGA_E * math.cos(lat) * north_in_sensor, rel=1e-12)
+    assert w[:2] == pytest.approx(OMEGA_E * math.cos(lat) * north_in_sensor, rel=1e-12, abs=0)
 
 
 def test_waveform_profiles_along_a_normalised_axis():

@@ -17,7 +17,7 @@ from geometry_msgs.msg import PoseStamped, Vector3Stamped
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
-from rclpy.qos import qos_profile_sensor_data
+from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from ros_helpers import Probe, ros_context
 from rosgraph_msgs.msg import Clock
@@ -199,6 +199,28 @@ def test_fast_mode_waiting_repeats_clock_for_a_late_commander_and_idles(ctx):
     assert node.run.samples == 0
     probe.send('drive/bias', Float64(data=5.0))
     probe.spin_until(lambda: node.done, what='the 0.02 s run')
+    probe.close()
+    node.destroy_node()
+
+
+def test_external_mode_follows_a_best_effort_clock(ctx):
+    """rosbag2's player and Gazebo publish /clock best effort, depth 1 (rclcpp's ClockQoS):
+    the node subscribes as rclcpp's and rclpy's time sources do, so that such a clock drives
+    it (a reliable subscription matched no best-effort publisher: no sample at all)."""
+    node = make_node(ctx, time_mode='external', noise=False)
+    probe = Probe(ctx, node)
+    probe.subscribe('imu/data_raw', Imu)
+    pub = probe.probe.create_publisher(
+        Clock, '/clock', QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+    probe.spin_until(lambda: pub.get_subscription_count() > 0, what='the /clock subscriber')
+    for k in range(4):
+        msg = Clock()
+        msg.clock.sec, msg.clock.nanosec = divmod(T0 + k * 5 * MS, 1_000_000_000)
+        before = node.received
+        pub.publish(msg)
+        probe.spin_until(lambda: node.received > before, what='the node to take /clock')
+    imu = probe.wait_for('imu/data_raw', 15)
+    assert [stamp_ns(m) for m in imu] == [T0 + k * MS for k in range(1, 16)]
     probe.close()
     node.destroy_node()
 

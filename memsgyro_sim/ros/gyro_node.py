@@ -7,18 +7,20 @@ in docs/ros-interface.md.  In short:
 
 - commands act from the next output sample after they are received;
 - ``realtime``: a steady-clock timer every ``chunk_duration`` advances the simulation to
-  the wall clock (at most 0.1 s per tick, so commands keep being served when it lags); the
-  loop is compiled for every layout before the node starts (``compile_layouts``);
+  the wall clock (at most 0.1 s per tick, so commands keep being served when it lags);
   ``fast``: a zero-period timer advances ``chunk_duration`` per tick and publishes
   ``/clock`` after each chunk; ``external``: each ``/clock`` message advances the simulation
   to its time;
-- ``/diagnostics`` once per ``diagnostics_period`` of wall time.
+- ``/diagnostics`` once per ``diagnostics_period`` of wall time;
+- in every mode the loop is compiled for every layout before the node starts
+  (``compile_layouts``), with a notice if that takes more than a moment.
 
     ros2 run memsgyro_sim gyro_node --ros-args --params-file config/gyro_node.yaml
 """
 
 import math
 import sys
+import threading
 import time
 from typing import List, Optional
 
@@ -33,8 +35,8 @@ from std_msgs.msg import Float64
 from memsgyro_sim.ros.commands import ON_TIMEOUT
 from memsgyro_sim.ros.entry import run_node, spin_until_done
 from memsgyro_sim.ros.messages import (
-    clock_message, CLOCK_QOS, COMMAND_QOS, COMMAND_TOPICS, DIAGNOSTICS_QOS, DIAGNOSTICS_TOPIC,
-    ns_from_time, OUTPUT_QOS, OUTPUT_TOPICS)
+    clock_message, CLOCK_QOS, CLOCK_SUB_QOS, COMMAND_QOS, COMMAND_TOPICS, DIAGNOSTICS_QOS,
+    DIAGNOSTICS_TOPIC, ns_from_time, OUTPUT_QOS, OUTPUT_TOPICS)
 from memsgyro_sim.ros.parameters import (
     check_values, declare_parameters, parameter_values, ParameterError, ParameterSpec)
 from memsgyro_sim.ros.recording import RunRecording
@@ -46,6 +48,7 @@ TIME_MODES = ('realtime', 'fast', 'external')
 DRIVE_MODE_CHOICES = ('', 'closed_loop', 'open_loop', 'direct')
 _BIG = 1.0e9
 _MAX_STEP_S = 0.1  # realtime catch-up and external mode: sim time per advance call, at most
+_COMPILE_NOTICE_S = 2.0    # start-up longer than this: the kernels are being compiled
 _WAIT_CLOCK_PERIOD_S = 0.1  # fast mode waiting for its first command: /clock repeated this often
 
 SPECS = (
@@ -115,9 +118,18 @@ class GyroNode(Node):
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)
         p = self._p = declare_parameters(self, SPECS)
-        sim = self._make_simulator(p)
-        if p['time_mode'] == 'realtime':
-            sim.compile_layouts()            # no compilation stall in the middle of a run
+        notice = threading.Timer(_COMPILE_NOTICE_S, self.get_logger().info, (
+            'compiling the simulation kernels (the first start after an install or an '
+            'update: about 2 min; later starts load them from the cache)',))
+        notice.daemon = True
+        notice.start()
+        try:
+            sim = self._make_simulator(p)
+            # Every layout now, in every time mode: compiling one when a run first needs it
+            # stalls a realtime run, and an external one re-anchors past the lost time.
+            sim.compile_layouts()
+        finally:
+            notice.cancel()
         self._period = float(sim.output_period)
         self._chunk = max(1, round(p['chunk_duration'] / self._period))
         self._max_step = max(1, round(_MAX_STEP_S / self._period))
@@ -138,7 +150,7 @@ class GyroNode(Node):
         elif self.time_mode == 'external':
             # Created before the command subscriptions: when a /clock message and a command
             # are ready together, the executor runs the /clock callback first.
-            self.create_subscription(ClockMsg, '/clock', self._on_clock, CLOCK_QOS)
+            self.create_subscription(ClockMsg, '/clock', self._on_clock, CLOCK_SUB_QOS)
         subs = {rel: self.create_subscription(cls, rel, self._command_callback(rel),
                                               COMMAND_QOS)
                 for rel, cls in COMMAND_TOPICS.items()}
@@ -177,13 +189,8 @@ class GyroNode(Node):
     # --- construction ------------------------------------------------------------------------
 
     def _make_simulator(self, p):
-        from memsgyro_sim.jit import compiled
         from memsgyro_sim.model.device import DeviceError
         from memsgyro_sim.sim.gyro import GyroSimulator
-        if not compiled('sim.gyro_loop', 'gyro_loop'):
-            self.get_logger().info('compiling the simulation kernels (the first start after '
-                                   'an install or an update: about 2 min; later starts load '
-                                   'them from the cache)')
         try:
             return GyroSimulator(p['device'], seed=p['seed'],
                                  drive_mode=p['drive_mode'] or None,

@@ -40,8 +40,8 @@ from std_msgs.msg import Float64
 from memsgyro_sim.io.cdr import CdrLayout
 
 __all__ = [
-    'CLOCK_QOS', 'COMMAND_QOS', 'COMMAND_TOPICS', 'DIAGNOSTICS_QOS', 'DIAGNOSTICS_TOPIC',
-    'DRIVE_STATE_NAMES', 'OUTPUT_QOS', 'OUTPUT_TOPICS', 'OutputMessages', 'clock_message',
+    'CLOCK_QOS', 'CLOCK_SUB_QOS', 'COMMAND_QOS', 'COMMAND_TOPICS', 'DIAGNOSTICS_QOS',
+    'DIAGNOSTICS_TOPIC', 'DRIVE_STATE_NAMES', 'OUTPUT_QOS', 'OUTPUT_TOPICS', 'OutputMessages', 'clock_message',
     'imu_from_message', 'ns_from_time', 'time_from_ns', 'type_name', 'unreported',
     'vector3_stamped', 'vector_from_vector3',
 ]
@@ -63,6 +63,11 @@ CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                        reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
 """Reliable depth 1 matches rclpy's best-effort /clock subscription and reliable ones."""
+CLOCK_SUB_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                           reliability=ReliabilityPolicy.BEST_EFFORT,
+                           durability=DurabilityPolicy.VOLATILE)
+"""As rclcpp's ClockQoS and rclpy's time source: best effort, depth 1, so that best-effort
+/clock publishers (rosbag2's player, Gazebo) reach it as well as reliable ones."""
 
 DIAGNOSTICS_TOPIC = '/diagnostics'
 

@@ -21,11 +21,10 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from memsgyro_sim.ros.entry import run_node, spin_until_done
-from memsgyro_sim.ros.messages import COMMAND_QOS, ns_from_time, vector3_stamped
+from memsgyro_sim.ros.messages import CLOCK_SUB_QOS, COMMAND_QOS, ns_from_time, vector3_stamped
 from memsgyro_sim.ros.parameters import (
     check_values, declare_parameters, parameter_values, ParameterError, ParameterSpec)
 from memsgyro_sim.ros.profiles import INTERPOLATIONS, KINDS, make_profile, ProfileError
@@ -64,10 +63,6 @@ SPECS = (
                   _TIME, read_only=True),
     ParameterSpec('frame_id', 'imu_link', 'header.frame_id of the commands', read_only=True),
 )
-
-
-# Best effort, depth 1: matches a reliable /clock publisher and a best-effort one alike.
-CLOCK_SUB_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
 
 
 class RateTable(Node):
