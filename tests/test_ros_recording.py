@@ -36,10 +36,10 @@ import yaml
 import memsgyro_sim
 from memsgyro_sim.cli import main as memsgyro
 from memsgyro_sim.io.reader import (
-    list_topics, read_messages, read_metadata, TruncatedMcapWarning)
+    list_topics, offered_qos, read_messages, read_metadata, TruncatedMcapWarning)
 from memsgyro_sim.model.device import device_yaml_text
 from memsgyro_sim.ros.gyro_node import GyroNode
-from memsgyro_sim.ros.replay import Replayer
+from memsgyro_sim.ros.replay import Replayer, replay_qos
 
 T0 = 5_000_000_000
 MS = 1_000_000
@@ -274,6 +274,55 @@ def test_replay_waits_for_a_subscriber_on_every_topic(recorded):
         assert player.wait_for_subscribers(10.0) == []
         assert time.monotonic() - t < 5.0
         other.destroy_node()
+        node.destroy_node()
+
+
+def test_replay_offers_the_recorded_qos_so_a_latched_topic_stays_latched(tmp_path):
+    """A bag as a navigation stack records it: /robot_description offered transient local
+    (latched), /chatter best effort. The replay's publishers offer the same (as ros2 bag
+    play does), so a transient-local subscriber that joins after the message was published
+    still gets it; with reliable volatile publishers it matched nothing (DURABILITY)."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import String
+    from memsgyro_sim.io.qos import offered_qos_profiles_yaml
+    from memsgyro_sim.io.recorder import McapRecorder
+    bag = tmp_path / 'nav.mcap'
+    with McapRecorder(bag) as rec:
+        rec.add_topic('/robot_description', 'std_msgs/msg/String',
+                      offered_qos_profiles_yaml(durability='transient_local', depth=1))
+        rec.add_topic('/chatter', 'std_msgs/msg/String',
+                      offered_qos_profiles_yaml(reliability='best_effort', depth=7))
+        rec.write('/robot_description', String(data='<robot name="r"/>'), T0)
+        rec.write('/chatter', String(data='hello'), T0 + MS)
+    with ros_context() as ctx:
+        node = rclpy.create_node('replayer', context=ctx)
+        player = Replayer(node, bag)
+        offered = {t: node.get_publishers_info_by_topic(t)[0].qos_profile
+                   for t in ('/robot_description', '/chatter')}
+        assert offered['/robot_description'].durability == DurabilityPolicy.TRANSIENT_LOCAL
+        assert offered['/robot_description'].reliability == ReliabilityPolicy.RELIABLE
+        assert offered['/chatter'].reliability == ReliabilityPolicy.BEST_EFFORT
+        assert offered['/chatter'].durability == DurabilityPolicy.VOLATILE
+        # Depth is not in the discovery data: at least OUTPUT_QOS's, or the recorded one.
+        assert replay_qos(offered_qos(bag)['/chatter']).depth == 100
+        assert replay_qos(offered_qos(bag)['/chatter'] * 2 + [{'history': 'keep_last',
+                                                               'depth': 500}]).depth == 500
+        for event in player.events():
+            player.publish(event)
+        late = rclpy.create_node('late', context=ctx)
+        got = []
+        late.create_subscription(String, '/robot_description', got.append, QoSProfile(
+            depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        executor = SingleThreadedExecutor(context=ctx)
+        executor.add_node(late)
+        end = time.monotonic() + 10.0
+        while not got and time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+        assert [m.data for m in got] == ['<robot name="r"/>']
+        executor.shutdown()
+        late.destroy_node()
         node.destroy_node()
 
 

@@ -34,6 +34,7 @@ __all__ = [
     'list_topics',
     'mcap_files',
     'message_class',
+    'offered_qos',
     'read_messages',
     'read_metadata',
 ]
@@ -280,9 +281,8 @@ def read_metadata(path: PathLike) -> Dict[str, Dict[str, str]]:
     return result
 
 
-def list_topics(path: PathLike) -> Dict[str, str]:
-    """Return ``{topic: type_name}`` of the channels in an MCAP file or bag directory."""
-    result: Dict[str, str] = {}
+def _channels(path: PathLike) -> Iterator[Tuple[Channel, Optional[Schema]]]:
+    """Every channel of the files ``path`` stands for, with its schema (None if unknown)."""
     for file in mcap_files(path):
         with open(file, 'rb') as stream:
             reader, summary, _ = _summary(stream)
@@ -298,11 +298,33 @@ def list_topics(path: PathLike) -> Dict[str, str]:
                     elif isinstance(record, Channel):
                         channels.append(record)
             for channel in channels:
-                schema = schemas.get(channel.schema_id)
-                name = schema.name if schema is not None else ''
-                try:
-                    name = normalize_type_name(name) if name else ''
-                except ValueError:
-                    pass
-                result.setdefault(channel.topic, name)
+                yield channel, schemas.get(channel.schema_id)
+
+
+def list_topics(path: PathLike) -> Dict[str, str]:
+    """Return ``{topic: type_name}`` of the channels in an MCAP file or bag directory."""
+    result: Dict[str, str] = {}
+    for channel, schema in _channels(path):
+        name = schema.name if schema is not None else ''
+        try:
+            name = normalize_type_name(name) if name else ''
+        except ValueError:
+            pass
+        result.setdefault(channel.topic, name)
+    return result
+
+
+def offered_qos(path: PathLike) -> Dict[str, List[Dict[str, Any]]]:
+    """Return ``{topic: [profile, ...]}``: each channel's ``offered_qos_profiles`` metadata
+    (rosbag2's YAML sequence, one mapping per recorded publisher) parsed; a topic whose
+    channels carry none, or an unreadable one, maps to ``[]``."""
+    result: Dict[str, List[Dict[str, Any]]] = {}
+    for channel, _ in _channels(path):
+        profiles = result.setdefault(channel.topic, [])
+        try:
+            parsed = yaml.safe_load(channel.metadata.get('offered_qos_profiles', '') or '[]')
+        except yaml.YAMLError:
+            continue
+        if isinstance(parsed, list):
+            profiles.extend(p for p in parsed if isinstance(p, dict))
     return result

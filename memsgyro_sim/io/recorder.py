@@ -404,11 +404,7 @@ class McapRecorder:
                     writer.finish()
                     self._fh.flush()
                     self._fsync_quietly()
-                    self._unflushed = 0
-                    self._pending_since = None
-                    self._file_bytes = self._fh.tell()
-                    self._chunks_flushed += 1
-                    self._last_flush_wall = time.time()
+                    self._mark_flushed_locked()
                 except OSError as exc:
                     self._record_error_locked('close', exc)
             self._close_file_quietly()

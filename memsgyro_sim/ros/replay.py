@@ -2,9 +2,9 @@
 
 What ``ros2 bag play`` does on a full install, for installs without rosbag2.  Messages are
 read with ``memsgyro_sim.io.reader`` (finished or truncated ``.mcap`` files, rosbag2
-directories) in log-time order and published on their recorded topic names, reliable,
-keep-last 100 (a reliable publisher serves reliable and best-effort subscribers), paced so
-that log time advances ``rate`` times as fast as the wall clock.
+directories) in log-time order and published on their recorded topic names with the QoS
+their publishers offered (``replay_qos``: a latched topic such as ``/tf_static`` stays
+latched), paced so that log time advances ``rate`` times as fast as the wall clock.
 
 ``--clock HZ`` also publishes ``/clock`` (rosgraph_msgs/Clock) in log time: at the start,
 every 1/HZ seconds of log time, just before each message at that message's log time, and
@@ -33,11 +33,11 @@ from mcap.exceptions import EndOfFile, McapError
 from mcap.reader import make_reader
 
 from memsgyro_sim.io.reader import (
-    list_topics, mcap_files, message_class, read_messages, read_metadata)
+    list_topics, mcap_files, message_class, offered_qos, read_messages, read_metadata)
 from memsgyro_sim.ros.messages import clock_message, CLOCK_QOS, OUTPUT_QOS
 from memsgyro_sim.ros.recording import METADATA_NAME
 
-__all__ = ['CLOCK_TOPIC', 'Event', 'Replayer', 'replay']
+__all__ = ['CLOCK_TOPIC', 'Event', 'Replayer', 'replay', 'replay_qos']
 
 CLOCK_TOPIC = '/clock'
 DISCOVERY_SETTLE_S = 0.2     # after the publishers matched, for the subscribers' side
@@ -63,6 +63,26 @@ def _end_time(path: Union[str, Path]) -> Optional[int]:
             return None
         end = max(end or 0, summary.statistics.message_end_time)
     return end
+
+
+def replay_qos(profiles: Sequence[dict]):
+    """The publisher QoS for a topic whose recorded publishers offered ``profiles``
+    (``io.reader.offered_qos``), as ``ros2 bag play`` chooses it: best effort only if every
+    one was (a reliable publisher serves both kinds of subscriber), transient local only
+    if every one was; keep last, at least OUTPUT_QOS's depth (a burst of samples is not
+    overwritten before a busy subscriber takes it) or the deepest recorded. Without
+    profiles: OUTPUT_QOS."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    if not profiles:
+        return OUTPUT_QOS
+    best_effort = all(p.get('reliability') == 'best_effort' for p in profiles)
+    latched = all(p.get('durability') == 'transient_local' for p in profiles)
+    depths = [p.get('depth') for p in profiles if p.get('history') == 'keep_last']
+    depth = max([OUTPUT_QOS.depth] + [d for d in depths if isinstance(d, int)])
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=depth,
+        reliability=ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 
 
 def _check_rate(rate: float) -> None:
@@ -91,7 +111,9 @@ class Replayer:
         if self.clock_period_ns is not None:
             wanted = [t for t in wanted if t != CLOCK_TOPIC]
         self.topics = {t: available[t] for t in wanted}
-        self._pubs = {t: node.create_publisher(message_class(ty), t, OUTPUT_QOS)
+        offered = offered_qos(self.path)
+        self._pubs = {t: node.create_publisher(message_class(ty), t,
+                                               replay_qos(offered.get(t, [])))
                       for t, ty in self.topics.items()}
         self._clock_pub = None
         if self.clock_period_ns is not None:
