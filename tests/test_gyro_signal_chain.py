@@ -309,6 +309,47 @@ def test_a_set_point_the_supply_cannot_reach_is_refused_with_the_reachable_ampli
     assert np.mean(amp) == pytest.approx(reachable, rel=0.05)
 
 
+def _mirrored_drive(change):
+    data = midos_data()
+    if change == 'negative bias':
+        data['gyro']['drive']['dc_bias'] = -data['gyro']['drive']['dc_bias']
+    else:                                    # the drive electrode above the mass instead
+        (e,) = [e for e in data['electrodes'] if e['name'] == 'drive_bottom']
+        e['face'] = 'top'
+    return device_from_dict(data)
+
+
+@pytest.mark.parametrize('change', ['negative bias', 'top electrode'])
+def test_the_drive_locks_whatever_the_sign_of_its_force(change):
+    """A parallel-plate force goes as V^2: -5 V drives as +5 V, and an electrode above the
+    mass is the mirror image of one below (the film's coefficients do not depend on the
+    side it is pulled to). Only the sign of the force per volt of V_ac flips, and the NCO's
+    polarity with it: the same lock frequency and scale factor (to 1e-9: the mirror is exact
+    up to the Jacobian's finite differences), and a run that locks and reads the rate (the
+    gain to 1e-3, as `test_rate_output_is_linear_over_full_scale`). Both were refused or
+    ran unlocked, reading ~0, before."""
+    nominal = GyroSimulator('midos_gyro', seed=0, noise=False)
+    sim = GyroSimulator(_mirrored_drive(change), seed=0, noise=False)
+    assert sim.response.drive_polarity == -nominal.response.drive_polarity
+    assert sim.response.drive_frequency == pytest.approx(nominal.response.drive_frequency,
+                                                         rel=1e-9, abs=0)
+    assert sim.scale_factor == pytest.approx(nominal.scale_factor, rel=1e-9, abs=0)
+    sim.run(LOCK_TIME_S)
+    sim.set_frame_rate([0.5, 0.0, 0.0])
+    mean, s = settle_mean(sim, 0.06, 0.02)
+    assert s.locked.all()
+    assert mean['rate'] == pytest.approx(0.5, rel=1e-3, abs=0)
+
+
+def test_a_drive_without_bias_is_refused_by_name():
+    """With V_dc = 0 the force (V_ac sin phi)^2 has nothing at the drive frequency."""
+    data = midos_data()
+    data['gyro']['drive']['dc_bias'] = 0.0
+    with pytest.raises(ValueError, match=r"^gyro\.drive\.dc_bias: 0 V on 'drive' gives no "
+                                         r"force on 'z' at the drive frequency"):
+        noise_budget(device_from_dict(data))
+
+
 def test_an_undamped_drive_is_refused_by_name():
     """Without its squeeze film midos_gyro has no damping at all (the model has no intrinsic
     loss): the drive's Q is infinite, so is its gain at resonance. The budget and the

@@ -41,7 +41,8 @@ class GyroResponse:
     y_eq: np.ndarray          # (12,) static equilibrium with the DC biases
     volts: np.ndarray         # (n_sources,) DC voltages of the operating point
     J: np.ndarray             # (12, 12) Jacobian at y_eq
-    b_drive: np.ndarray       # (12,) d(dy/dt)/dV of the drive source
+    b_drive: np.ndarray       # (12,) d(dy/dt)/dV of the NCO's V_ac (polarity included)
+    drive_polarity: float     # +-1: the NCO applies V_dc + polarity V_ac sin(phi)
     drive_index: int          # state index of the drive coordinate
     sense_index: int          # state index of the sense coordinate
     rate_axis: int            # frame axis of the rate input
@@ -168,6 +169,18 @@ def gyro_response(dyn: Dynamics, drive_bias=None, sense_bias=None) -> GyroRespon
     b = (dyn(y_eq, volts + e) - dyn(y_eq, volts - e)) / (2 * dv)
     i_d = DOF_NAMES.index(cfg.drive.dof)
     i_s = DOF_NAMES.index(cfg.sense.dof)
+    # The NCO applies V_dc + polarity V_ac sin(phi), polarity chosen so that the drive
+    # coordinate's acceleration per volt is negative: then at resonance its motion is
+    # +cos(phi), where the PLL locks. A parallel-plate force goes as V^2, so its part at
+    # the drive frequency, 2 V_dc V_ac sin(phi), changes sign with the bias and with the
+    # side the electrode faces.
+    if b[6 + i_d] == 0.0:
+        raise DeviceError(
+            f'gyro.drive.dc_bias: {volts[k_src]:g} V on {cfg.drive.source!r} gives no force on '
+            f'{cfg.drive.dof!r} at the drive frequency (a parallel-plate force goes as V^2, '
+            'so V_ac sin(phi) alone drives at twice it); allowed: a non-zero bias')
+    polarity = -1.0 if b[6 + i_d] > 0.0 else 1.0
+    b = polarity * b
     all_modes = jacobian_modes(dyn, J)
     md = _mode_near(all_modes, cfg.drive.dof)
     ms = _mode_near(all_modes, cfg.sense.dof)
@@ -214,7 +227,7 @@ def gyro_response(dyn: Dynamics, drive_bias=None, sense_bias=None) -> GyroRespon
     for part, unit_ in ((state.real, 1.0), (state.imag, 1j)):
         c += unit_ * (d_rate(y_eq + scale * part) - d_rate(y_eq - scale * part)) / (2 * scale)
     sense = np.linalg.solve(1j * w_lock * np.eye(12) - J, c)[i_s]
-    return GyroResponse(y_eq, volts, J, b, i_d, i_s, ax, w_lock / (2 * np.pi),
+    return GyroResponse(y_eq, volts, J, b, polarity, i_d, i_s, ax, w_lock / (2 * np.pi),
                         float(abs(drive_phasor(w_lock))), float(tau), complex(sense),
                         complex(quad), md.frequency_hz, ms.frequency_hz, md.q, ms.q, c)
 

@@ -216,6 +216,7 @@ class GyroSimulator:
         p[gl.P_GATE] = PLL_GATE
         p[gl.P_WDEV] = PLL_RANGE_BANDWIDTHS * wd / max(resp.drive_q, 1.0)
         p[gl.P_DEQ], p[gl.P_SEQ] = resp.y_eq[resp.drive_index], resp.y_eq[resp.sense_index]
+        p[gl.P_POL] = resp.drive_polarity
         self._p = p
 
         # Noise: the Brownian increment's factor comes with the propagators (_linearise);

@@ -1,8 +1,9 @@
 """The compiled gyro loop: physics steps interleaved with the drive and sense electronics.
 
 Per integrator step h: the drive voltage at the step's Runge-Kutta stage times comes from
-the numerically controlled oscillator (phase phi, frequency w), the frame rate from the
-critically damped command filter, and one Lawson step of the full equations
+the numerically controlled oscillator (phase phi, frequency w; V_dc + polarity V_ac sin phi,
+the polarity that makes the drive's force at resonance lead its motion), the frame rate
+from the critically damped command filter, and one Lawson step of the full equations
 (`integrator.lawson_step`, the single source of the dynamics) advances the body, plus the
 Brownian state increment drawn for the step (`thermal_noise`). Then the pick-offs read the
 drive and sense coordinates about their rest positions (plus white noise), and the
@@ -38,8 +39,8 @@ from memsgyro_sim.sim.simd_products import column_products
 # Indices into the parameter vector p (constants of a run).
 P_H, P_NSUB, P_MODE, P_SRC, P_XSET, P_KP_PLL, P_KI_PLL, P_KP_AGC, P_KI_AGC = range(9)
 P_WC, P_RR, P_RI, P_SF, P_ID, P_IS, P_CONTACT, P_LOCK_PH, P_LOCK_AMP, P_LOCK_HOLD = range(9, 19)
-P_DT_OUT, P_GATE, P_WDEV, P_DEQ, P_SEQ = range(19, 24)
-N_PARAMS = 24
+P_DT_OUT, P_GATE, P_WDEV, P_DEQ, P_SEQ, P_POL = range(19, 25)
+N_PARAMS = 25
 # Indices into the scalar state s (carried from call to call).
 S_PHI, S_W, S_PLL, S_AGC, S_VAC, S_LOCK, S_PULLED, S_E, S_AMP, S_T = range(10)
 S_DI, S_DQ, S_SI, S_SQ = range(10, 14)
@@ -137,11 +138,11 @@ def gyro_loop(y, s, fr, zd, zs, p, c, vbase, vtab, dev, prop, y_ref, phi_stage, 
                     rate[i, a] = (c[C_RATE + a] + phi_stage[i, 0, 0] * e0
                                   + phi_stage[i, 0, 1] * fr[a, 1])
                     racc[i, a] = phi_stage[i, 1, 0] * e0 + phi_stage[i, 1, 1] * fr[a, 1]
-                # The NCO's V_dc + V_ac sin(phi), or the direct command / waveform.
+                # The NCO's V_dc + polarity V_ac sin(phi), or the direct command / waveform.
                 if not direct:
                     sn = (sph if nodes[i] == 0.0 else sph_end if nodes[i] == 1.0
                           else np.sin(phi + nodes[i] * w * h))
-                    v_d = c[C_VDC] + s[S_VAC] * sn
+                    v_d = c[C_VDC] + p[P_POL] * s[S_VAC] * sn
                 else:
                     v_d = vtab[step, i] if vtab.shape[0] > 0 else c[C_VDRIVE]
                 volts[i, src] = v_d + n_v
