@@ -112,6 +112,17 @@ def test_a_key_that_holds_no_number_is_refused_before_any_point(data):
     SweepSpec((parse_param('gyro.drive.frequency=1900,2000'),)).check(data)   # None: unset
 
 
+def test_a_bandwidth_above_the_output_nyquist_is_refused_before_any_point(tmp_path, capsys):
+    """As `memsgyro mdr --bandwidth 1000`: midos_gyro's 1 kHz output allows at most 500 Hz.
+    The sweep ran every point into the error and exited 0, all metrics NaN."""
+    out = tmp_path / 'r.parquet'
+    assert main(['sweep', '--param', 'beams.*.width=rel:-0.1:0.1:3', '--bandwidth', '1000',
+                 '--workers', '0', '--no-progress', '--out', str(out)]) == 2
+    assert ('--bandwidth: bandwidth must be in (0, 500] Hz (half of gyro.sense.output_rate)'
+            in capsys.readouterr().err)
+    assert not out.exists()
+
+
 # --- RANGE syntax and seeds -------------------------------------------------------------------
 
 def test_ranges():

@@ -28,6 +28,7 @@ from typing import Callable, Iterator, Optional
 
 import yaml
 
+from memsgyro_sim.analysis.noise_budget import check_bandwidth
 from memsgyro_sim.analysis.sweep_metrics import (METRICS, EvalOptions, PointFailure,
                                                  check_metrics, evaluate)
 from memsgyro_sim.analysis.sweep_spec import Point, SweepSpec, parse_param
@@ -93,14 +94,20 @@ def prepare_sweep(device: str, params: list[str], samples: int = 1, seed: int = 
                   options: Optional[EvalOptions] = None) -> Sweep:
     """Parse and check a sweep; raises ValueError (SweepSpecError, BadKeyPath, DeviceError)."""
     data = yaml.safe_load(device_yaml_text(device))
-    device_from_dict(data, str(resolve_device_path(device)))    # the nominal device is valid
+    nominal = device_from_dict(data, str(resolve_device_path(device)))   # valid
+    options = options or EvalOptions()
+    if nominal.gyro is not None:
+        try:                    # the MDR band fits below the output's Nyquist frequency
+            check_bandwidth(nominal.gyro, options.bandwidth_hz)
+        except ValueError as e:
+            raise ValueError(f'--bandwidth: {e}') from None
     spec = SweepSpec(tuple(parse_param(p) for p in params), samples=samples, seed=seed)
     if spec.random and samples < 2:
         raise ValueError(f'Monte-Carlo parameters ({", ".join(p.key for p in spec.random)}) '
                          f'need --samples N >= 2')
     spec.check(data)
     names = check_metrics(metrics or DEFAULT_METRICS)
-    return Sweep(device, data, spec, tuple(names), options or EvalOptions())
+    return Sweep(device, data, spec, tuple(names), options)
 
 
 
