@@ -46,6 +46,12 @@ $(STAMP): setup.py setup.cfg package.xml Makefile
 	ln -sfn $(CURDIR)/package.xml $(VENV)/share/$(PKG)/package.xml
 	rm -rf $(VENV)/share/$(PKG)/config
 	ln -s $(CURDIR)/config $(VENV)/share/$(PKG)/config
+	@# ros2 run (and a launch Node(package=..., executable=...)) runs
+	@# <prefix>/lib/<package>/<name>: the entry scripts there too, so that the venv prefix,
+	@# which the marker above registers, does not hide them.
+	mkdir -p $(VENV)/lib/$(PKG)
+	for exe in memsgyro gyro_node rate_table; do \
+	  ln -sfn $(VENV)/bin/$$exe $(VENV)/lib/$(PKG)/$$exe; done
 	$(VPY) -c "from ament_index_python.packages import get_package_share_directory as g; \
 	  print('$(PKG) share:', g('$(PKG)'))"
 	touch $@

@@ -193,6 +193,20 @@ def test_ros2_run_memsgyro_help(colcon_install):
 
 # --- pip (venv) layout ---------------------------------------------------------------------
 
+def test_pip_layout_runs_like_ros2_run():
+    """The venv prefix that `make setup` registers in the ament index holds the executables
+    where `ros2 run` looks for them (it held only the marker, so the lookup failed, and a
+    colcon install later on AMENT_PREFIX_PATH was hidden behind it)."""
+    env = dict(os.environ, AMENT_PREFIX_PATH=sys.prefix)
+    for name in ('gyro_node', 'rate_table', 'memsgyro'):
+        assert ros2_run.find_executable(PACKAGE, name, env) == str(
+            Path(sys.prefix, 'lib', PACKAGE, name))
+    proc = ros2_run.ros2_run(PACKAGE, 'memsgyro', ['--help'], env=env,
+                             stdout=subprocess.PIPE, text=True)
+    out, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 0 and 'modes' in out
+
+
 def test_pip_layout_share_directory(monkeypatch):
     """`make setup` installs into the venv so that ament_index finds the package there."""
     from ament_index_python.packages import get_package_share_directory
