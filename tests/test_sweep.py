@@ -26,7 +26,8 @@ from memsgyro_sim.analysis.sweep import (SweepStoreError, prepare_sweep, read_ma
 from memsgyro_sim.analysis.sweep_metrics import EvalOptions, evaluate
 from memsgyro_sim.analysis.sweep_spec import SweepSpec, SweepSpecError, parse_param, point_seed
 from memsgyro_sim.cli import main
-from memsgyro_sim.model.device import device_from_dict, device_yaml_text, load_device
+from memsgyro_sim.model.device import (device_from_dict, device_yaml_text, load_device,
+                                       resolve_device_path)
 from memsgyro_sim.model.key_paths import BadKeyPath, get_value, resolve, set_value, unit_of
 
 MODE_METRICS = ['f_drive_hz', 'f_sense_hz', 'split_hz', 'q_drive', 'q_sense']
@@ -310,6 +311,23 @@ def test_resume_refuses_another_sweep(tmp_path, capsys):
     assert 'holds a different sweep' in err and 'params' in err
     with pytest.raises(SweepStoreError, match='not a sweep dataset'):
         read_manifest(tmp_path)
+
+
+def test_resume_knows_the_device_by_its_content_not_its_spelling(tmp_path, capsys,
+                                                                  monkeypatch):
+    """The bundled name, its absolute path and a relative path to a copy are one device: the
+    second and third runs resume (they were refused, 'device differ')."""
+    out = tmp_path / 'a.parquet'
+    argv = ['sweep', '--param', 'gyro.sense.dc_bias=0,1', '--metric', 'f_sense_hz',
+            '--workers', '0', '--no-progress', '--json', '--out', str(out), '--device']
+    assert main(argv + ['midos_gyro']) == 0
+    capsys.readouterr()
+    shutil.copy(resolve_device_path('midos_gyro'), tmp_path / 'mine.yaml')
+    monkeypatch.chdir(tmp_path)
+    for spelling in (str(tmp_path / 'mine.yaml'), 'mine.yaml'):
+        assert main(argv + [spelling]) == 0
+        summary = json.loads(capsys.readouterr().out)
+        assert (summary['resumed'], summary['computed']) == (2, 0)
 
 
 def test_manifest_units_of_a_relative_and_an_absolute_column(tmp_path):

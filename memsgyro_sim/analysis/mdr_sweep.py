@@ -78,7 +78,7 @@ def mdr_sweep(device: str, key: str, span=(-0.1, 0.1), points: int = 21,
         raise BadKeyPath(f'{key}: its value is 0, which a relative change leaves at 0; '
                          f'mdr --sweep changes values relatively: for values from LO to HI '
                          f"use memsgyro sweep --param '{key}=LO:HI:N' --metric mdr_rad_s "
-                         f'--out F.csv') from err
+                         f'--out R.parquet') from err
     rel = np.unique(np.r_[np.linspace(lo, hi, points), 0.0] if lo <= 0 <= hi
                     else np.linspace(lo, hi, points))
     mdr = np.full(rel.shape, np.nan)

@@ -186,7 +186,9 @@ class ResultStore:
         if (self.out / MANIFEST).is_file():
             manifest = read_manifest(self.out)
             have = {k: manifest.get(k) for k in want}
-            diff = [k for k in want if json.dumps(have[k], sort_keys=True)
+            # The device is compared by content (device_sha256), not by how --device spells
+            # it: a bundled name, its path, a relative path are the same device.
+            diff = [k for k in want if k != 'device' and json.dumps(have[k], sort_keys=True)
                     != json.dumps(want[k], sort_keys=True)]
             if diff:
                 raise SweepStoreError(
