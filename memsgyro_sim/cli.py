@@ -361,7 +361,8 @@ def cmd_simulate(args) -> int:
     else:
         if pulled is not None:
             print(f'{pulled}; the run up to the contact is written, its last sample the '
-                  'state at contact')
+                  'last state free of contact (the step that closed the gap may carry the '
+                  'body through the electrode)')
         print(f'{dev.name}: {summary["samples"]} samples over {summary["duration_s"]:.6g} s '
               f'(dt = {dt:.6g} s) written to {out}')
         units = list(STATE_UNITS) + [f'{u}/s' for u in STATE_UNITS]

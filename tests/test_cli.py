@@ -209,21 +209,24 @@ def test_simulate_npz_and_csv(capsys, tmp_path):
     np.testing.assert_array_equal(table[:, 1:], d['y'])    # same run, exact text
 
 
-def test_simulate_writes_the_run_up_to_pull_in(capsys, tmp_path):
-    """30 V on midos_gyro's drive electrode is past its static pull-in (18.7 V): the states
-    up to the contact are written, the last one touching, the summary says so, and the
-    status is 1 (the run failed), as for an .mcap run."""
-    code, out, _ = run(capsys, 'simulate', '--duration', '5e-3', '--voltage', 'drive=30',
+@pytest.mark.parametrize('volts', ['30', 'step:0:17.5:0.001'])
+def test_simulate_writes_the_run_up_to_pull_in(capsys, tmp_path, volts):
+    """30 V on midos_gyro's drive electrode is past its static pull-in (18.7 V), and so is a
+    17.5 V step (past the step pull-in, 0.9186 of it, 17.2 V): the states up to the contact
+    are written, the last one the last step's start, free of contact, the summary says so,
+    and the status is 1 (the run failed), as for an .mcap run. The step that closed the gap
+    is not written: it carried the body through the 10 um gap to -19 um (the 17.5 V step)."""
+    code, out, _ = run(capsys, 'simulate', '--duration', '5e-3', '--voltage', 'drive=' + volts,
                        '--out', str(tmp_path / 'p.npz'), '--json')
     summary = json.loads(out)
     assert code == 1
     d = np.load(tmp_path / 'p.npz')
     assert summary['pulled_in'] and summary['samples'] == len(d['t']) > 2
-    assert d['t'][-1] == summary['pull_in_t_s'] < 5e-3
+    assert summary['pull_in_t_s'] - summary['dt_s'] == pytest.approx(d['t'][-1], rel=1e-9)
     dyn = Dynamics(DeviceModel.from_device(load_device('midos_gyro')))
     contact = dyn.model.device.contact_gap_fraction
-    gaps = [dyn.min_gap_fraction(y) for y in d['y']]
-    assert gaps[-1] < contact and min(gaps[:-1]) >= contact
+    assert min(dyn.min_gap_fraction(y) for y in d['y']) >= contact
+    assert summary['max_abs']['z'] < 1e-5
 
 
 def test_writers_are_a_suffix_table():

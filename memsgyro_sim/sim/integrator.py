@@ -42,8 +42,9 @@ from memsgyro_sim.sim.spectral import Spectrum
 
 
 class PullIn(RuntimeError):
-    """The body touched an electrode (gap below contact_gap_fraction of nominal); the
-    samples up to it, the state at contact last, in `trajectory` where the run kept them."""
+    """The body touched an electrode (gap below contact_gap_fraction of nominal) in the step
+    ending at t, with state y; the samples before it, the last state free of contact last,
+    in `trajectory` where the run kept them."""
 
     def __init__(self, t: float, y: np.ndarray, gap_fraction: float, trajectory=None):
         super().__init__(f'pull-in at t = {t:.6g} s: an electrode gap closed to '
@@ -414,12 +415,19 @@ class LawsonRK4:
                 idx = np.arange(count + 1, count + n + 1)
                 keep = idx % sample_every == 0
                 if hit >= 0:
+                    # The samples end with the last state free of contact: the step that
+                    # closed the gap may carry the body through the electrode.
                     keep[hit:] = False
-                    keep[hit] = True                   # the samples before, and the contact
+                    if hit > 0:
+                        keep[hit - 1] = True
+                    ts.append(times[keep])
+                    ys.append(states[keep])
+                    if hit == 0 and ts[-2][-1] != start:
+                        ts.append(np.array([start]))
+                        ys.append(y[None, :])
                     raise PullIn(float(times[hit]), states[hit],
                                  self.dyn.min_gap_fraction(states[hit]),
-                                 Trajectory(np.concatenate(ts + [times[keep]]),
-                                            np.concatenate(ys + [states[keep]])))
+                                 Trajectory(np.concatenate(ts), np.concatenate(ys)))
                 if not np.all(np.isfinite(states[-1])):
                     raise FloatingPointError(f'state became non-finite before t = {b:.6g} s')
                 ts.append(times[keep])
