@@ -341,6 +341,18 @@ def test_the_drive_locks_whatever_the_sign_of_its_force(change):
     assert mean['rate'] == pytest.approx(0.5, rel=1e-3, abs=0)
 
 
+@pytest.mark.parametrize('axis', ['y', 'z'])
+def test_a_rate_axis_with_no_coriolis_coupling_is_refused_by_name(axis):
+    """The Coriolis force 2 W x v of the drive along z is along y only for W along x: about y
+    or z the sense response is round-off (1e-77, 2e-24 of x's), and the budget reported a
+    scale factor of 7.7e-89 m/(rad/s) and an MDR of 1e75 rad/s with exit 0."""
+    data = midos_data()
+    data['gyro']['rate_axis'] = axis
+    with pytest.raises(ValueError, match=rf'^gyro\.rate_axis: a rate about {axis} moves '
+                                         r".*allowed: x$"):
+        noise_budget(device_from_dict(data))
+
+
 def test_a_drive_without_bias_is_refused_by_name():
     """With V_dc = 0 the force (V_ac sin phi)^2 has nothing at the drive frequency."""
     data = midos_data()

@@ -138,6 +138,8 @@ def _beyond_pull_in(dyn: Dynamics, cfg: GyroConfig, volts, error: NoEquilibrium)
             + ('; '.join(limits) or 'allowed: below pull-in'))
 
 
+# A rate axis whose sense response is below this fraction of the best axis's is refused.
+RATE_AXIS_MIN = 1e-6
 # The lock frequency is found to 1e-12 of w_d, inside a bracket of w_d (1 +- 0.2 / Q): a
 # larger Q (no damping but round-off) cannot be resolved in double precision.
 MAX_DRIVE_Q = 1e12
@@ -214,19 +216,33 @@ def gyro_response(dyn: Dynamics, drive_bias=None, sense_bias=None) -> GyroRespon
     quad = state[i_s]
 
     # Coriolis forcing: bilinear in frame rate and drive motion, by central differences.
-    ax = AXES[cfg.rate_axis]
     scale = state_scales(dyn)[i_d] * 1e-2
     dw_rate = 1e-3
-    wv = np.zeros(3)
-    wv[ax] = dw_rate
 
-    def d_rate(y):
-        return (dyn(y, volts, w_frame=wv) - dyn(y, volts, w_frame=-wv)) / (2 * dw_rate)
+    def coriolis(axis):
+        wv = np.zeros(3)
+        wv[axis] = dw_rate
 
-    c = np.zeros(12, complex)
-    for part, unit_ in ((state.real, 1.0), (state.imag, 1j)):
-        c += unit_ * (d_rate(y_eq + scale * part) - d_rate(y_eq - scale * part)) / (2 * scale)
-    sense = np.linalg.solve(1j * w_lock * np.eye(12) - J, c)[i_s]
+        def d_rate(y):
+            return (dyn(y, volts, w_frame=wv) - dyn(y, volts, w_frame=-wv)) / (2 * dw_rate)
+        c = np.zeros(12, complex)
+        for part, unit_ in ((state.real, 1.0), (state.imag, 1j)):
+            c += unit_ * (d_rate(y_eq + scale * part) - d_rate(y_eq - scale * part)) / (2 * scale)
+        return c, np.linalg.solve(1j * w_lock * np.eye(12) - J, c)[i_s]
+
+    ax = AXES[cfg.rate_axis]
+    per_axis = [coriolis(a) for a in range(3)]
+    c, sense = per_axis[ax]
+    size = [abs(s_) for _, s_ in per_axis]
+    if not size[ax] > RATE_AXIS_MIN * max(size):
+        coupling = [name for name, a in AXES.items() if size[a] > RATE_AXIS_MIN * max(size)]
+        raise DeviceError(
+            f'gyro.rate_axis: a rate about {cfg.rate_axis} moves sense.dof '
+            f'{cfg.sense.dof!r} {size[ax] / max(max(size), 1e-300):.1e} times as much as a '
+            f'rate about the best axis (the Coriolis force 2 W x v is normal to the rate '
+            f'and to the drive motion along {cfg.drive.dof!r}); allowed: '
+            + (', '.join(coupling) if coupling else 'none: no rate axis couples the drive '
+               'to the sense coordinate'))
     return GyroResponse(y_eq, volts, J, b, polarity, i_d, i_s, ax, w_lock / (2 * np.pi),
                         float(abs(drive_phasor(w_lock))), float(tau), complex(sense),
                         complex(quad), md.frequency_hz, ms.frequency_hz, md.q, ms.q, c)
