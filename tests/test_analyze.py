@@ -577,6 +577,26 @@ def test_unwritable_outputs_are_refused_before_any_work(tmp_path, capsys):
     assert code == 2 and 'no such' in err and not (tmp_path / 'new').exists()   # nothing made
 
 
+def test_an_open_loop_device_is_analysed_without_a_budget(tmp_path, capsys):
+    """A device file whose drive is open loop has no noise budget (noise_budget refuses
+    it): the analysis runs and says why the physics prediction is missing."""
+    from memsgyro_sim.model.device import device_yaml_text
+    data = yaml.safe_load(device_yaml_text('midos_gyro'))
+    data['gyro']['drive'].update(mode='open_loop', frequency=1966.0, ac_amplitude=0.05)
+    device = tmp_path / 'open.yaml'
+    device.write_text(yaml.safe_dump(data))
+    path = tmp_path / 'open.mcap'
+    assert cli.main(['simulate', '--device', str(device), '--duration', '1.2', '--out',
+                     str(path)]) == 0
+    capsys.readouterr()
+    code, out, err = run_cli(capsys, path, '--json', '--settle', '0.2')
+    assert code == 0, err
+    d = json.loads(out)
+    assert d['prediction'] is None
+    assert d['prediction_reason'].startswith('no noise budget for the recorded device: '
+                                             'gyro.drive.mode')
+
+
 def test_a_stretch_without_drive_lock_is_said_to_be_so(tmp_path, capsys):
     """The gyro node's drive/state says whether the drive loop was locked: a closed-loop run
     analysed after its lock (0.15 s, docs/noise.md) is locked throughout; an open-loop run

@@ -353,6 +353,17 @@ def test_a_rate_axis_with_no_coriolis_coupling_is_refused_by_name(axis):
         noise_budget(device_from_dict(data))
 
 
+@pytest.mark.parametrize('mode', ['open_loop', 'direct'])
+def test_the_budget_of_a_drive_not_in_closed_loop_is_refused(mode):
+    """The budget assumes the PLL at resonance and the AGC at the set-point; open loop at
+    1900 Hz and 0.05 V moves ~3 % of it, yet the budget gave the closed-loop figures."""
+    data = midos_data()
+    data['gyro']['drive'].update(mode=mode, frequency=1900.0)
+    with pytest.raises(ValueError, match=r"^gyro\.drive\.mode: the noise budget is the "
+                                         r"closed-loop gyro's.*allowed: closed_loop"):
+        noise_budget(device_from_dict(data))
+
+
 def test_a_drive_without_bias_is_refused_by_name():
     """With V_dc = 0 the force (V_ac sin phi)^2 has nothing at the drive frequency."""
     data = midos_data()

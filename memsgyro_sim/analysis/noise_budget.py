@@ -33,7 +33,7 @@ from memsgyro_sim.analysis.gyro_response import (
     check_drive_reachable, GyroResponse, gyro_config, gyro_response)
 from memsgyro_sim.arguments import finite_number
 from memsgyro_sim.model.assembly import DeviceModel
-from memsgyro_sim.model.device import as_device, Device
+from memsgyro_sim.model.device import as_device, Device, DeviceError
 from memsgyro_sim.model.dynamics import Dynamics
 
 RAD_S_TO_DEG_H = 180.0 / np.pi * 3600.0
@@ -168,6 +168,13 @@ def noise_budget(device: Union[str, Device], bandwidth_hz: Optional[float] = Non
     """
     dev = as_device(device)
     cfg = gyro_config(dev)
+    if cfg.drive.mode != 'closed_loop':
+        raise DeviceError(
+            f'gyro.drive.mode: the noise budget is the closed-loop gyro\'s (the PLL at the '
+            f'drive resonance, the AGC at gyro.drive.amplitude_setpoint); {cfg.drive.mode!r} '
+            'drives at a set frequency and voltage, whose amplitude and phase it does not '
+            'model; allowed: closed_loop (or measure the open-loop run: memsgyro simulate '
+            '--out RUN.mcap, then memsgyro analyze)')
     bw = check_bandwidth(cfg, bandwidth_hz)
     if sense_bias is not None:
         sense_bias = finite_number('sense_bias', sense_bias, 'V')

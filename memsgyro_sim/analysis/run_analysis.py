@@ -62,7 +62,11 @@ def physics_prediction(device_yaml: Optional[str], bandwidth_hz: float
         device = device_from_dict(yaml.safe_load(device_yaml), source='the recorded device')
     except (yaml.YAMLError, DeviceError) as exc:
         return None, f'the recorded device is not valid: {exc}'
-    return noise_budget(device, bandwidth_hz).to_dict(), None
+    try:
+        return noise_budget(device, bandwidth_hz).to_dict(), None
+    except DeviceError as exc:            # e.g. an open-loop drive: no budget describes it
+        return None, f'no noise budget for the recorded device: {exc}'
+
 
 
 @dataclass
