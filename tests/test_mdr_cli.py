@@ -9,6 +9,7 @@ k_y ~ w^3, k_z ~ w (tests/closed_forms.py) and the drive bias's parallel-plate s
 import json
 import math
 
+import numpy as np
 import pytest
 import yaml
 
@@ -68,6 +69,21 @@ def test_width_sweep_follows_the_split_mode_closed_form(capsys, tmp_path):
         # 10 um gap, +3 % on k_e, 0.1 % on w_d^2) and the thermomechanical share (1e-6).
         assert pts[r]['normalised_mdr'] == pytest.approx(readout_limited_ratio(r), rel=0.01)
         assert pts[r]['error'] is None
+
+
+def test_points_without_an_mdr_are_marked_on_the_plot(capsys, tmp_path):
+    """-90 % of the beam width softens midos_gyro so far that its drive bias pulls in: no
+    MDR there. The plot marks that point with a red cross (tab:red) instead of dropping it
+    silently; the line drawn in tab:blue has no red in it."""
+    from matplotlib.image import imread
+    png = tmp_path / 'fig6.png'
+    out = run_json(capsys, 'mdr', '--sweep', 'beams.*.width', '--span', '-0.9', '0.1',
+                   '--points', '6', '--plot', str(png))
+    failed = [p['relative_change'] for p in out['points'] if p['error']]
+    assert failed and min(failed) == pytest.approx(-0.9)
+    rgb = (imread(png)[..., :3] * 255).astype(int)
+    red = np.all(np.abs(rgb - [214, 39, 40]) < 30, axis=-1)
+    assert red.sum() > 20
 
 
 @pytest.mark.parametrize('argv, message', [

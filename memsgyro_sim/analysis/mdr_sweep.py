@@ -97,12 +97,19 @@ def mdr_sweep(device: str, key: str, span=(-0.1, 0.1), points: int = 21,
 
 
 def plot_mdr_sweep(sweep: MdrSweep, path: str, title: Optional[str] = None) -> None:
-    """Normalised MDR against the relative change [%], PNG (the paper's Fig. 6)."""
+    """Normalised MDR against the relative change [%], PNG (the paper's Fig. 6); the points
+    without an MDR as red crosses on the unit line."""
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(figsize=(6.4, 4.4), dpi=120)
     ax.plot(100 * sweep.relative_change, sweep.normalised, 'o-', ms=3)
+    failed = np.array(sorted(sweep.failures))
+    if failed.size:         # a red cross on the unit line where no MDR could be computed
+        ax.plot(100 * failed, np.ones(failed.size), 'x', color='tab:red', ms=7,
+                label=f'no MDR ({failed.size} point{"s" if failed.size > 1 else ""}: see '
+                      f'the table or --json)')
+        ax.legend(loc='best', fontsize='small')
     ax.axhline(1.0, color='0.6', lw=0.8)
     ax.axvline(0.0, color='0.6', lw=0.8)
     unit = f' [{sweep.unit}]' if sweep.unit else ''
