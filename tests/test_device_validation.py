@@ -215,6 +215,24 @@ def test_film_over_the_notch_of_the_h(write):
     assert 'off the body outline' in problem(path, 'squeeze_films.1.extent')
 
 
+def test_overlapping_electrodes_on_one_face_are_refused(write):
+    """A second bottom electrode over midos_gyro's drive plate: both would be integrated."""
+    data = mutated('midos_gyro')
+    data['electrodes'].append({'name': 'extra', 'face': 'bottom', 'gap': 1e-5,
+                               'source': 'drive',
+                               'extent': {'x': [0.0, 4e-4], 'y': [-1e-4, 1e-4]}})
+    assert "'extra' overlaps electrode 'drive_bottom' on the bottom face" in problem(
+        write(data), 'electrodes.3.extent')
+    data['electrodes'][3]['extent'] = {'x': [5e-4, 6e-4], 'y': [-1e-4, 1e-4]}   # touching
+    assert load_device(write(data))
+
+
+def test_a_beam_anchored_inside_the_mass_is_refused(write):
+    path = write(mutated('midos_gyro', beams__0__frame_point=[-100e-6, 0.0, 10e-6]))
+    assert 'lies in the body: a beam is anchored to the frame' in problem(
+        path, 'beams.0.frame_point')
+
+
 def _side_electrode(x_range):
     data = bundled('torsion_resonator')
     data['electrodes'].append({'name': 'side', 'face': 'y+', 'gap': 2.0e-6, 'source': 'side',

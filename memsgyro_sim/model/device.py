@@ -402,6 +402,11 @@ class Device(StrictModel):
                 if bad:
                     problems.append(((kind, i, 'extent'),
                                      f'{patch.name!r} lies outside the body: {bad}'))
+        problems += self._overlap_problems()
+        for i, b in enumerate(self.beams):
+            if point_in_body(self.body, b.frame_point):
+                problems.append((('beams', i, 'frame_point'), f'{b.frame_point} m lies in the '
+                                 'body: a beam is anchored to the frame, outside the mass'))
         sources = {e.source for e in self.electrodes}
         checks = (((('gyro', 'drive', 'source'), self.gyro.drive.source),
                    (('gyro', 'sense', 'bias_source'), self.gyro.sense.bias_source))
@@ -417,6 +422,18 @@ class Device(StrictModel):
         if problems:
             raise KeyPathError(problems)
         return self
+
+    def _overlap_problems(self) -> list:
+        """Electrodes on one face that overlap: both would be integrated, the force counted
+        twice."""
+        problems = []
+        for n, a in enumerate(self.electrodes):
+            for j, b in enumerate(self.electrodes[n + 1:], n + 1):
+                if a.face == b.face and patches_overlap(a, b):
+                    problems.append((('electrodes', j, 'extent'), f'{b.name!r} overlaps '
+                                     f'electrode {a.name!r} on the {a.face} face: both would '
+                                     'be integrated, the force counted twice'))
+        return problems
 
     def _drive_amplitude_problem(self) -> str:
         """'' if the drive amplitude set-point stays clear of every electrode facing the
@@ -485,6 +502,23 @@ def _inside_polygon(poly: np.ndarray, pts: np.ndarray) -> np.ndarray:
     t = np.nan_to_num(t)                            # a zero-length edge: its end point
     distance = np.linalg.norm(p - a - t[..., None] * d, axis=-1).min(axis=0)
     return inside | (distance <= 1e-12 * np.ptp(poly, axis=0).max())
+
+
+def patches_overlap(a: FacePatch, b: FacePatch) -> bool:
+    """Whether two patches of one face share an area (touching edges do not)."""
+    return all(min(a.extent[k][1], b.extent[k][1]) > max(a.extent[k][0], b.extent[k][0])
+               for k in a.extent)
+
+
+def point_in_body(body: Body, point) -> bool:
+    """Whether a point [m] lies in the body or on its surface."""
+    x, y, z = point
+    box = body_box(body)
+    if not box[2, 0] <= z <= box[2, 1]:
+        return False
+    if body.outline is not None:
+        return bool(_inside_polygon(body.outline.vertices(), np.array([[x, y]]))[0])
+    return bool(box[0, 0] <= x <= box[0, 1] and box[1, 0] <= y <= box[1, 1])
 
 
 def patch_outside_body(body: Body, patch: FacePatch) -> str:

@@ -354,7 +354,8 @@ exactly one of `poisson_ratio` and `shear_modulus`; an outline gives exactly one
 `rectangle` and `polygon`, and a polygon is simple with non-zero area; intervals have
 low < high; a beam's points differ and agree with `axis` and `length`; its `material` is
 defined; bushing matrices are 6x6, symmetric and positive semi-definite; each film and
-electrode has the extent keys of its face and lies on the body; element names (beams,
+electrode has the extent keys of its face and lies on the body; no two electrodes on one
+face overlap; a beam's `frame_point` lies outside the body; element names (beams,
 bushings, films, electrodes) are unique; and there is at least one beam or bushing.
 
 Every problem is reported, one per line, as `file: key.path: message`, with the allowed
