@@ -38,6 +38,7 @@ import yaml
 
 from closed_forms import (biased_drive_mode, natural_frequencies_hz, roark_J,
                           stiffness_and_inertia)
+from memsgyro_sim.analysis.equilibrium import NoEquilibrium
 from memsgyro_sim.analysis.modes import modes
 from memsgyro_sim.model.assembly import DeviceModel
 from memsgyro_sim.model.device import device_from_dict, resolve_device_path
@@ -128,6 +129,22 @@ def test_sense_mode_damping_is_the_rarefied_couette_film(data):
     found, _ = modes(Dynamics(DeviceModel.from_device(device_from_dict(data, 'midos'))))
     (y_mode,) = [m for m in found if m.dominant_dof == 'y']
     assert y_mode.damping_ratio == pytest.approx(zeta, rel=1e-9, abs=0)
+
+
+def test_a_suspension_that_leaves_degrees_of_freedom_free_is_named(data):
+    """One bushing with stiffness along y only: five degrees of freedom have no stiffness,
+    so no static equilibrium; they are named (the solver failed on 'Residuals are not
+    finite in the initial point')."""
+    free = copy.deepcopy(data)
+    del free['beams'], free['gyro']
+    k = np.zeros((6, 6))
+    k[1, 1] = 20.0                     # [x, y, z, rotations]: y
+    free['bushings'] = [{'name': 'y_only', 'point': [0.0, 0.0, 1e-5],
+                         'stiffness': k.tolist(), 'damping': np.zeros((6, 6)).tolist()}]
+    dyn = Dynamics(DeviceModel.from_device(device_from_dict(free, 'free')))
+    with pytest.raises(NoEquilibrium, match=r'holds no stiffness for theta1, theta2, theta3, '
+                                            r'x, z: no static equilibrium'):
+        modes(dyn)
 
 
 @pytest.mark.parametrize('dof', ['z', 'y'])

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import least_squares
 
+from memsgyro_sim.model.assembly import DOF_NAMES
 from memsgyro_sim.model.dynamics import Dynamics
 
 ZERO3 = np.zeros(3)
@@ -29,6 +30,14 @@ def static_equilibrium(dyn: Dynamics, volts=None, a_frame=ZERO3, w_frame=ZERO3, 
     """Positions X with zero acceleration at rest in the frame (constant W_F, zero G_F);
     volts one per source [V] (`dyn.model.source_names`), a_frame [m/s^2], w_frame [rad/s]."""
     volts, a_frame, w_frame = dyn.checked_inputs(volts, a_frame, w_frame)
+    fn, shapes = dyn.model.undamped_modes()
+    free = fn <= 1e-9 * fn.max()
+    if free.any():
+        names = sorted({DOF_NAMES[int(np.argmax(np.abs(shapes[:, k])))]
+                        for k in np.flatnonzero(free)})
+        raise NoEquilibrium('no_convergence', 'the suspension (beams, bushings, films) holds '
+                            f'no stiffness for {", ".join(names)}: no static equilibrium; '
+                            'give those degrees of freedom a beam or a bushing stiffness')
     s = state_scales(dyn)[:6]
     acc_scale = np.abs(dyn.model.linear_system()[6:, :6]).max(axis=1) * s.max()
 
