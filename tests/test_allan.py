@@ -358,6 +358,17 @@ def test_plot_not_identified_terms_are_stated(white, tmp_path):
     assert ('%.4g' % terms.bias_instability_upper_bound_rad_s) in note
 
 
+
+def test_plot_of_a_record_too_short_for_any_bound_says_so(tmp_path):
+    """Too few taus for a slope line: no term and no bound; the box said '<= n/a'."""
+    rate = np.random.default_rng(3).standard_normal(400)
+    res = A.overlapping_adev(rate, FS_W)
+    terms = A.fit_noise_terms(res, max_tau_s=res.taus_s[1])       # two taus: no line
+    assert terms.arw_upper_bound_rad_s_rthz is None
+    note = plot_allan(res, terms, str(tmp_path / 's.png')).annotations['not_identified']
+    assert 'n/a' not in note and note.count('(no bound: too few points)') == 3
+
+
 # --------------------------------------------------------------------------- units
 
 def test_unit_conversions_by_hand():

@@ -1,8 +1,8 @@
 """Allan-deviation plot whose labels show the same numbers as the printed/JSON result.
 
 matplotlib with the non-interactive Agg canvas (no display needed).  The curve
-is drawn in deg/h against tau in s, with the ``ci_level`` band shaded, the
-fitted -1/2 and +1/2 lines, and the read-off points marked and annotated:
+is drawn in deg/h against tau in s (rad/s on a right-hand axis), with the ``ci_level``
+band shaded, the fitted -1/2 and +1/2 lines, and the read-off points marked and annotated:
 
 * N at tau = 1 s on the -1/2 line (sigma(1 s) = N numerically, IEEE 952);
 * sigma_min at tau_B, annotated with B = sigma_min/0.664;
@@ -15,7 +15,8 @@ from the very :class:`NoiseTerms` fields that ``to_dict()`` exports.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Dict, List, Tuple
+import math
+from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -82,9 +83,20 @@ def _mark(ax, info: 'AllanPlotInfo', taus, key: str, pt, text: str, marker, text
                 arrowprops=dict(arrowstyle='-', color=text_color))
 
 
+_RAD_S_PER_DEG_H = math.pi / 180.0 / 3600.0
+
+
+def _not_identified(symbol: str, bound: Optional[float], unit_: str) -> str:
+    """The legend line of a term the data do not show: its bound, if the data give one."""
+    if bound is None:
+        return f'{symbol} not identified (no bound: too few points)'
+    return f'{symbol} not identified: \u2264 {fmt_value(bound)} {unit_}'
+
+
 def plot_allan(result: AllanResult, terms: NoiseTerms, path: str, title: str = '',
                dpi: int = 120) -> AllanPlotInfo:
-    """Write a log-log Allan deviation plot [deg/h vs s] as PNG to ``path``; return what was drawn.
+    """Write a log-log Allan deviation plot [deg/h vs s, rad/s on the right] as PNG to
+    ``path``; return what was drawn.
 
     Lines: sigma = N/sqrt(tau) (IEEE 952 white rate) and sigma = K sqrt(tau/3)
     (rate random walk), drawn over the whole tau range, solid over their fit
@@ -119,8 +131,8 @@ def plot_allan(result: AllanResult, terms: NoiseTerms, path: str, title: str = '
         _mark(ax, info, taus, 'arw', pt, _arw_text(terms), ('s', 9, 'tab:green'), 'darkgreen',
               (12, 12))
     else:
-        notes.append('N not identified: \u2264 %s rad/s/\u221aHz'
-                     % fmt_value(terms.arw_upper_bound_rad_s_rthz))
+        notes.append(_not_identified('N', terms.arw_upper_bound_rad_s_rthz,
+                                     'rad/s/\u221aHz'))
 
     if terms.rate_random_walk_rad_s2_rthz is not None:
         k = terms.rate_random_walk_rad_s2_rthz
@@ -133,8 +145,8 @@ def plot_allan(result: AllanResult, terms: NoiseTerms, path: str, title: str = '
         _mark(ax, info, taus, 'rrw', pt, _rrw_text(terms), ('D', 8, 'tab:red'), 'darkred',
               (12, -36))
     else:
-        notes.append('K not identified: \u2264 %s rad/s\u00b2/\u221aHz'
-                     % fmt_value(terms.rate_random_walk_upper_bound_rad_s2_rthz))
+        notes.append(_not_identified('K', terms.rate_random_walk_upper_bound_rad_s2_rthz,
+                                     'rad/s\u00b2/\u221aHz'))
 
     if terms.bias_instability_rad_s is not None:
         s_min = terms.bias_instability_rad_s * FLICKER_FACTOR
@@ -142,8 +154,7 @@ def plot_allan(result: AllanResult, terms: NoiseTerms, path: str, title: str = '
         _mark(ax, info, taus, 'bias_instability', pt, _bi_text(terms),
               ('o', 10, 'tab:orange'), 'saddlebrown', (-40, 28))
     else:
-        notes.append('B not identified: \u2264 %s rad/s'
-                     % fmt_value(terms.bias_instability_upper_bound_rad_s))
+        notes.append(_not_identified('B', terms.bias_instability_upper_bound_rad_s, 'rad/s'))
 
     if notes:
         info.annotations['not_identified'] = '\n'.join(notes)
@@ -152,6 +163,9 @@ def plot_allan(result: AllanResult, terms: NoiseTerms, path: str, title: str = '
                 bbox=dict(boxstyle='round', fc='lightyellow', alpha=0.9))
     ax.set_xlabel('averaging time \u03c4 [s]')
     ax.set_ylabel('Allan deviation \u03c3(\u03c4) [\u00b0/h]')
+    si = ax.secondary_yaxis('right', functions=(lambda v: v * _RAD_S_PER_DEG_H,
+                                                lambda v: v / _RAD_S_PER_DEG_H))
+    si.set_ylabel('\u03c3(\u03c4) [rad/s]')
     ax.set_title(title or ('Allan deviation, %s samples at %s Hz (IEEE 952, two-sided PSD)'
                            % (result.n_samples, fmt_value(result.sample_rate_hz))), fontsize=10)
     ax.grid(True, which='both', alpha=0.3)
