@@ -364,6 +364,18 @@ def test_the_budget_of_a_drive_not_in_closed_loop_is_refused(mode):
         noise_budget(device_from_dict(data))
 
 
+def test_a_drive_bias_turned_over_while_running_keeps_the_lock():
+    """drive/bias -5 V on a gyro locked at +5 V: the force at the drive frequency flips
+    with the bias, and so does the NCO's polarity, so the loop does not notice."""
+    sim = GyroSimulator('midos_gyro', seed=0, noise=False)
+    sim.run(LOCK_TIME_S)
+    sim.set_frame_rate([0.5, 0.0, 0.0])
+    sim.set_drive_bias(-sim.commands['drive_bias'])
+    mean, s = settle_mean(sim, 0.06, 0.02)
+    assert s.locked.all()
+    assert mean['rate'] == pytest.approx(0.5, rel=1e-3, abs=0)
+
+
 def test_a_drive_without_bias_is_refused_by_name():
     """With V_dc = 0 the force (V_ac sin phi)^2 has nothing at the drive frequency."""
     data = midos_data()

@@ -312,8 +312,14 @@ class GyroSimulator:
         self._waveform = waveform
 
     def set_drive_bias(self, v: float) -> None:
-        """DC bias on the drive electrodes [V]."""
-        self._c[gl.C_VDC] = float(_finite('drive bias', v))
+        """DC bias on the drive electrodes [V]. The force at the drive frequency goes as
+        V_dc V_ac: a bias of the other sign than the operating point's turns the NCO's
+        polarity with it, so that the PLL keeps locking to the resonance."""
+        v = float(_finite('drive bias', v))
+        self._c[gl.C_VDC] = v
+        v0 = self.response.volts[int(self._p[gl.P_SRC])]
+        if v != 0.0 and v0 != 0.0:
+            self._p[gl.P_POL] = self.response.drive_polarity * np.sign(v) * np.sign(v0)
 
     @property
     def commands(self) -> dict:
