@@ -109,16 +109,19 @@ def mean_free_path(mean_free_path_ref: float, pressure_ref: float, pressure: flo
     return lam0 * p0 / p
 
 
-def effective_viscosity(viscosity: float, mean_free_path: float, gap: float,
-                        rarefaction: bool = True) -> float:
-    """Veijola et al. 1995 rarefied viscosity mu / (1 + 9.638 Kn^1.159), Kn = lambda / gap."""
+def _viscosity_and_knudsen(viscosity: float, mean_free_path: float, gap: float):
+    """The checked viscosity [Pa s] and Knudsen number lambda / gap of a film."""
     mu = _check_positive('viscosity', viscosity, 'Pa s')
     lam = _check_non_negative('mean_free_path', mean_free_path, 'm')
     h = _check_positive('gap', gap, 'm')
-    if not rarefaction:
-        return mu
-    knudsen = lam / h
-    return mu / (1.0 + 9.638 * knudsen ** 1.159)
+    return mu, lam / h
+
+
+def effective_viscosity(viscosity: float, mean_free_path: float, gap: float,
+                        rarefaction: bool = True) -> float:
+    """Veijola et al. 1995 rarefied viscosity mu / (1 + 9.638 Kn^1.159), Kn = lambda / gap."""
+    mu, knudsen = _viscosity_and_knudsen(viscosity, mean_free_path, gap)
+    return mu / (1.0 + 9.638 * knudsen ** 1.159) if rarefaction else mu
 
 
 def couette_viscosity(viscosity: float, mean_free_path: float, gap: float,
@@ -126,12 +129,9 @@ def couette_viscosity(viscosity: float, mean_free_path: float, gap: float,
     """Veijola & Turowski 2001 rarefied Couette viscosity, Kn = lambda / gap:
     mu / (1 + 2 Kn + 0.2 Kn^0.788 exp(-Kn / 10)); at large Kn it tends to mu / (2 Kn), the
     free-molecular shear rho c_bar / 4 per unit velocity for mu = rho c_bar lambda / 2."""
-    mu = _check_positive('viscosity', viscosity, 'Pa s')
-    lam = _check_non_negative('mean_free_path', mean_free_path, 'm')
-    h = _check_positive('gap', gap, 'm')
+    mu, knudsen = _viscosity_and_knudsen(viscosity, mean_free_path, gap)
     if not rarefaction:
         return mu
-    knudsen = lam / h
     return mu / (1.0 + 2.0 * knudsen + 0.2 * knudsen ** 0.788 * math.exp(-knudsen / 10.0))
 
 
