@@ -385,16 +385,23 @@ def test_a_drive_without_bias_is_refused_by_name():
         noise_budget(device_from_dict(data))
 
 
-def test_an_undamped_drive_is_refused_by_name():
+@pytest.mark.parametrize('vacuum', ['no film', '1e-12 Pa'])
+def test_an_undamped_drive_is_refused_by_name(vacuum):
     """Without its squeeze film midos_gyro has no damping at all (the model has no intrinsic
-    loss): the drive's Q is infinite, so is its gain at resonance. The budget and the
-    simulator say so, naming the key; it was a numpy LinAlgError from the singular solve."""
+    loss): the drive's Q is infinite, so is its gain at resonance; at 1e-12 Pa the film's
+    Q is ~1e16. The budget and the simulator say so, naming the key; it was a numpy
+    LinAlgError from the singular solve. At 1e-6 Pa (Q ~ 9e9) the budget is computed."""
     data = midos_data()
-    del data['squeeze_films']
+    if vacuum == 'no film':
+        del data['squeeze_films']
+    else:
+        data['environment']['pressure'] = 1e-6
+        assert noise_budget(device_from_dict(data)).mdr_rad_s > 0
+        data['environment']['pressure'] = 1e-12
     dev = device_from_dict(data)
     for build in (lambda: noise_budget(dev), lambda: GyroSimulator(dev, noise=False)):
         with pytest.raises(ValueError, match=r"^gyro\.drive\.dof: the 'z' mode \(1966\.\d+ Hz\) "
-                                             r'has no damping \(Q .*squeeze_films'):
+                                             r'is all but undamped \(Q .*squeeze_films'):
             build()
 
 
@@ -417,7 +424,7 @@ def test_mdr_integrates_the_readout_over_the_rate_response(sense_bias, bw):
     model's mode frequencies and Q (integrated here by scipy's adaptive quad). Mode-split
     (1255 Hz) the 10 Hz MDR is n(0) sqrt(BW) to 1e-4, at 400 Hz a few % below it (the upper
     sideband nears the sense resonance, so the response rises); matched
-    to 0.2 Hz (sense bias 36.25 V), the response falls beyond f_s / 2 Q_s ~ 1e-4 Hz and the
+    to 0.2 Hz (sense bias 36.25 V), the response falls beyond f_s / 2 Q_s ~ 3e-3 Hz and the
     10 Hz MDR is ~1100 times n(0) sqrt(BW). Tolerance 1 % (0.2 % seen, matched): the 12-DOF
     model's other modes and its phase of the Coriolis input, which the 2-DOF form leaves out,
     and the budget's 400-point trapezoid."""

@@ -42,6 +42,19 @@ def test_mdr_json_keys_bandwidth_law_and_shares(capsys):
     assert any(c['source'].startswith('thermomechanical/') for c in a['contributions'])
 
 
+def test_shares_are_of_the_band_mdr_variance_near_mode_matching(capsys):
+    """0.2 Hz from matched (--sense-bias 36.25) the film's density dominates at f = 0 (99.9 %
+    of it), but beyond f_s / 2 Q_s ~ 3e-3 Hz the response falls and the flat readout takes
+    the larger part of the 10 Hz MDR: the share column is each source's (band MDR / MDR)^2,
+    what the table's MDR column adds up to (it was the f = 0 density's, 0.1 % readout)."""
+    d = run_json(capsys, 'mdr', '--sense-bias', '36.25')
+    shares = {c['source']: c['share'] for c in d['contributions']}
+    for c in d['contributions']:
+        assert c['share'] == pytest.approx((c['mdr_rad_s'] / d['mdr_rad_s']) ** 2, rel=1e-12,
+                                           abs=0)
+    assert 0.5 < shares['readout'] < 0.7
+
+
 def readout_limited_ratio(r):
     """MDR(width x (1 + r)) / MDR(nominal) from the closed forms."""
     data = yaml.safe_load(device_yaml_text('midos_gyro'))

@@ -188,11 +188,12 @@ def gyro_response(dyn: Dynamics, drive_bias=None, sense_bias=None) -> GyroRespon
     ms = _mode_near(all_modes, cfg.sense.dof)
     if not md.q < MAX_DRIVE_Q:
         raise DeviceError(
-            f'gyro.drive.dof: the {cfg.drive.dof!r} mode ({md.frequency_hz:.6g} Hz) has no '
-            f'damping (Q {md.q:.3g}; allowed below {MAX_DRIVE_Q:.0e}), and a drive needs a '
-            'finite Q: its gain at resonance, the PLL\'s lock and the envelope time constant '
-            'follow from it. The model has no intrinsic loss (docs/noise.md): give the device '
-            'a squeeze film (squeeze_films) or a damper (bushings[].damping)')
+            f'gyro.drive.dof: the {cfg.drive.dof!r} mode ({md.frequency_hz:.6g} Hz) is all but '
+            f'undamped (Q {md.q:.3g}; allowed below {MAX_DRIVE_Q:.0e}: the lock is found to '
+            f'1e-12 of its frequency), and the drive\'s gain at resonance, the PLL\'s lock and '
+            'the envelope time constant follow from Q. The model has no intrinsic loss '
+            '(docs/noise.md): raise environment.pressure (the films damp about as p), or '
+            'give the device a squeeze film (squeeze_films) or a damper (bushings[].damping)')
 
     def drive_phasor(w):
         # z phasor under the force V_ac sin(phi) <-> phasor -j per volt.

@@ -70,7 +70,7 @@ class NoiseBudget:
         return float(np.sqrt(sum(m * m for m in self.band_mdr.values())))
 
     def to_dict(self) -> dict:
-        total = self.rate_noise_density_rad_s_rthz ** 2
+        total = self.mdr_rad_s ** 2
         return {
             'scale_factor': self.scale_factor,
             'scale_factor_unit': 'm/(rad/s)',
@@ -87,7 +87,7 @@ class NoiseBudget:
             'contributions': [
                 {'source': name, 'rate_noise_density_rad_s_rthz': n,
                  'arw_deg_rth': arw_deg_rth(n), 'mdr_rad_s': self.band_mdr[name],
-                 'share': (n * n / total) if total > 0 else 0.0}
+                 'share': (self.band_mdr[name] ** 2 / total) if total > 0 else 0.0}
                 for name, n in self.contributions.items()],
         }
 
@@ -114,7 +114,7 @@ def budget_from_response(dyn: Dynamics, resp: GyroResponse, bandwidth_hz: float,
     amplitude = cfg.drive.amplitude_setpoint
     sf = resp.scale_factor(amplitude)
     # Baseband frequencies 0 .. BW, geometric from 1e-9 BW: near mode matching the rate
-    # response turns at f_s / 2 Q_s (1e-4 Hz for midos_gyro), and the trapezoid rule on
+    # response turns at f_s / 2 Q_s (3e-3 Hz for midos_gyro), and the trapezoid rule on
     # this grid integrates the resulting f^2 growth of the density to ~1e-4.
     f = np.r_[0.0, np.geomspace(1e-9 * bandwidth_hz, bandwidth_hz, BAND_POINTS)]
     w = 2 * np.pi * f
