@@ -579,7 +579,8 @@ def test_unwritable_outputs_are_refused_before_any_work(tmp_path, capsys):
 
 def test_an_open_loop_device_is_analysed_without_a_budget(tmp_path, capsys):
     """A device file whose drive is open loop has no noise budget (noise_budget refuses
-    it): the analysis runs and says why the physics prediction is missing."""
+    it): the analysis runs and says why the physics prediction is missing (the run's
+    recorded drive mode)."""
     from memsgyro_sim.model.device import device_yaml_text
     data = yaml.safe_load(device_yaml_text('midos_gyro'))
     data['gyro']['drive'].update(mode='open_loop', frequency=1966.0, ac_amplitude=0.05)
@@ -593,8 +594,7 @@ def test_an_open_loop_device_is_analysed_without_a_budget(tmp_path, capsys):
     assert code == 0, err
     d = json.loads(out)
     assert d['prediction'] is None
-    assert d['prediction_reason'].startswith('no noise budget for the recorded device: '
-                                             'gyro.drive.mode')
+    assert d['prediction_reason'].startswith("the run's drive was open_loop")
 
 
 def test_a_stretch_without_drive_lock_is_said_to_be_so(tmp_path, capsys):
@@ -613,5 +613,10 @@ def test_a_stretch_without_drive_lock_is_said_to_be_so(tmp_path, capsys):
         assert d['drive_topic'] == '/drive/state' and d['allan_start_s'] >= 0.2
         fractions[mode] = (d['drive_locked_fraction'],
                            [n for n in d['notes'] if 'reports no lock' in n])
+        # The budget is the closed loop's: the open-loop run (the device file's mode
+        # overridden) gets none, and says why; it got the closed-loop figures.
+        assert (d['prediction'] is None) == (mode == 'open_loop')
+        if mode == 'open_loop':
+            assert d['prediction_reason'].startswith("the run's drive was open_loop")
     assert fractions['closed_loop'] == (1.0, [])
     assert fractions['open_loop'][0] == 0.0 and len(fractions['open_loop'][1]) == 1

@@ -65,6 +65,7 @@ NOT_OUTPUT_NAMES = (TRUTH_NAME, 'quadrature', 'frame/angular_velocity',
 OUTPUT_NAMES = ('imu/data_raw', 'rate')
 #: MCAP metadata record (name, key) holding the device YAML text of the run.
 DEVICE_METADATA_NAME = 'device'
+RUN_METADATA_NAME = 'memsgyro_sim'    # the run's record: seed, drive_mode, ... (ros.recording)
 DEVICE_METADATA_KEY = 'yaml'
 AXES = ('x', 'y', 'z')
 #: A stamp step longer than this many median steps is a gap.
@@ -138,6 +139,8 @@ class RecordedRun:
     truth_t_s: Optional[np.ndarray] = None
     truth_rad_s: Optional[np.ndarray] = None
     device_yaml: Optional[str] = None
+    drive_mode: Optional[str] = None
+    """The recorded run's drive mode (metadata ``memsgyro_sim``), None if not recorded."""
     notes: List[str] = field(default_factory=list)
     drive_topic: Optional[str] = None
     """The namespace's drive/state, if recorded: whether the drive loop was locked."""
@@ -411,6 +414,7 @@ def load_recorded_run(path: PathLike, topic: Optional[str] = None,
                       t0_ns=t0, t_s=t_s, rate_rad_s=rate,
                       sampling=_sampling(t_s, out_of_order, dups),
                       device_yaml=meta.get(DEVICE_METADATA_NAME, {}).get(DEVICE_METADATA_KEY),
+                      drive_mode=meta.get(RUN_METADATA_NAME, {}).get('drive_mode'),
                       notes=notes)
     if truth and len(series[truth].values) >= 2:
         tns, _ = _times(series[truth])

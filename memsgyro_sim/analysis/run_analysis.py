@@ -42,15 +42,21 @@ UNITS = {'rate_random_walk': 'rad/s^2/sqrt(Hz) (= rad/s/sqrt(s), IEEE 952 K)',
          'samples': 'count (analysed gap-free stretch)'}
 
 
-def physics_prediction(device_yaml: Optional[str], bandwidth_hz: float
+def physics_prediction(device_yaml: Optional[str], bandwidth_hz: float,
+                       drive_mode: Optional[str] = None
                        ) -> Tuple[Optional[Dict[str, object]], Optional[str]]:
     """(``NoiseBudget.to_dict()``, None) from the device text, or (None, why there is none).
 
     The same figures as ``memsgyro mdr`` (one-sided densities; ``scale_factor`` there is the
     physical sense amplitude per rate [m/(rad/s)], not the output/truth ratio measured here).
+    ``drive_mode`` is the run's, which can override the device file's: the budget is the
+    closed-loop gyro's.
     """
     if device_yaml is None:
         return None, 'the file carries no device (MCAP metadata "device", key "yaml")'
+    if drive_mode not in (None, 'closed_loop'):
+        return None, (f"the run's drive was {drive_mode} (metadata memsgyro_sim, drive_mode); "
+                      "the noise budget is the closed-loop gyro's")
     try:
         from memsgyro_sim.analysis.noise_budget import noise_budget
     except ModuleNotFoundError as exc:
@@ -343,7 +349,7 @@ def analyze_run(run: RecordedRun, bandwidth_hz: float = DEFAULT_BANDWIDTH_HZ,
                                  settle_s) if plateaus
                        else StepCalibration(settle_s=settle_s, reason=reason))
     density = terms.rate_noise_density_rad_s_rthz
-    prediction, why_not = physics_prediction(run.device_yaml, bandwidth_hz)
+    prediction, why_not = physics_prediction(run.device_yaml, bandwidth_hz, run.drive_mode)
     return RunAnalysis(run=run, allan=result, terms=terms, fit_min_tau_s=min_tau,
                        allan_stretch=(a, b),
                        allan_input=where, calibration=calibration,
