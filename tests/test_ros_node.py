@@ -344,9 +344,11 @@ def test_runtime_parameter_changes_are_validated(ctx):
                               Parameter('frame_id', value='gyro0')])
     assert all(r.successful for r in ok)
     assert sim.commands['drive_voltage'] == 3.0
-    # A limit below the set-point now in force would leave it applied above the limit.
+    # A limit below a set-point now in force would leave it applied above the limit: one
+    # commanded, or the device file's bias (5 V, never commanded; it was accepted).
     assert 'below the drive voltage set-point 3.0 V' in rejected(max_voltage=0.5)
-    assert node.set_parameters([Parameter('max_voltage', value=3.0)])[0].successful
+    assert 'below the drive bias set-point 5.0 V' in rejected(max_voltage=4.0)
+    assert node.set_parameters([Parameter('max_voltage', value=5.0)])[0].successful
     # specific force = frame acceleration (0, at rest) - gravity
     assert list(sim.commands['specific_force']) == [0.0, 0.0, 1.0]
     probe.clock(T0)

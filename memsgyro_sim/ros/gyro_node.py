@@ -241,11 +241,12 @@ class GyroNode(Node):
         return SetParametersResult(successful=reason is None, reason=reason or '')
 
     def _limit_problem(self, limit: float) -> Optional[str]:
-        """A max_voltage below a set-point commanded earlier (still applied) is refused."""
-        gate = self._run.gate
-        for name, value in (('drive voltage', gate.drive_voltage),
-                            ('drive bias', gate.drive_bias)):
-            if value is not None and abs(value) > limit:
+        """A max_voltage below a voltage in force is refused: one commanded earlier, or the
+        device file's bias and drive voltage (closed loop: the AGC's supply limit)."""
+        applied = self._run.sim.commands
+        for name, value in (('drive voltage', applied['drive_voltage']),
+                            ('drive bias', applied['drive_bias'])):
+            if abs(value) > limit:
                 return (f"parameter 'max_voltage' {limit!r} V is below the {name} set-point "
                         f'{value!r} V in force; lower the set-point first')
         return None
