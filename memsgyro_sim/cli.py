@@ -413,13 +413,18 @@ def cmd_analyze(args) -> int:
     import warnings
 
     from memsgyro_sim.analysis.recorded_run import load_recorded_run
-    from memsgyro_sim.analysis.run_analysis import analyze_run
+    from memsgyro_sim.analysis.run_analysis import analyze_run, check_kalibr_topic
     kalibr_out = _output_file(args.kalibr, '--kalibr') if args.kalibr else None
     plot_dir = _output_dir(args.plot, '--plot') if args.plot else None
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter('always')
-        result = analyze_run(load_recorded_run(args.run, args.topic, args.axis),
-                             args.bandwidth, args.settle)
+        run = load_recorded_run(args.run, args.topic, args.axis)
+        if kalibr_out is not None:
+            try:                      # bad input: before any output
+                check_kalibr_topic(run)
+            except ValueError as e:
+                raise UsageError(str(e)) from None
+        result = analyze_run(run, args.bandwidth, args.settle)
     issues = list(dict.fromkeys(str(w.message) for w in caught
                                 if issubclass(w.category, (UserWarning, RuntimeWarning))))
     kalibr, kalibr_error = None, None

@@ -551,6 +551,11 @@ def test_a_short_record_gives_a_report_that_says_why_the_terms_are_missing(tmp_p
     code, out, err = run_cli(capsys, path, '--kalibr', tmp_path / 'imu.yaml')
     assert code == 2 and 'bias b' in out and 'imu.yaml not written' in err
     assert not (tmp_path / 'imu.yaml').exists()
+    # A topic Kalibr cannot read is bad input: refused before any report is printed.
+    vec = write_ours(tmp_path / 'vec.mcap', [Stream('/rate', 'vec', stamps(n, FS), on_axis(y))])
+    code, out, err = run_cli(capsys, vec, '--kalibr', tmp_path / 'imu.yaml')
+    assert code == 2 and out == '' and 'Kalibr reads sensor_msgs/msg/Imu' in err
+    assert not (tmp_path / 'imu.yaml').exists()
 
 
 def test_a_constant_axis_is_not_a_measured_one(tmp_path, capsys):

@@ -31,7 +31,8 @@ from memsgyro_sim.analysis.recorded_run import IMU_TYPE, RecordedRun
 from memsgyro_sim.analysis.step_calibration import (Plateau, StepCalibration, fit_steps,
                                                     settled_plateaus)
 
-__all__ = ['DEFAULT_BANDWIDTH_HZ', 'RunAnalysis', 'analyze_run', 'physics_prediction']
+__all__ = ['DEFAULT_BANDWIDTH_HZ', 'RunAnalysis', 'analyze_run', 'check_kalibr_topic',
+           'physics_prediction']
 
 DEFAULT_BANDWIDTH_HZ = 10.0
 NOISE_BUDGET_MODULE = 'memsgyro_sim.analysis.noise_budget'
@@ -40,6 +41,13 @@ UNITS = {'rate_random_walk': 'rad/s^2/sqrt(Hz) (= rad/s/sqrt(s), IEEE 952 K)',
          'scale_factor': '(rad/s output)/(rad/s truth), dimensionless',
          'scale_factor_sigma': 'dimensionless, 1 sigma',
          'samples': 'count (analysed gap-free stretch)'}
+
+
+def check_kalibr_topic(run: RecordedRun) -> None:
+    """ValueError unless the analysed topic is an Imu: Kalibr reads only those."""
+    if run.type_name != IMU_TYPE:
+        raise ValueError(f'--kalibr: Kalibr reads sensor_msgs/msg/Imu, but {run.topic} is '
+                         f'{run.type_name}; analyse the Imu topic (--topic)')
 
 
 def physics_prediction(device_yaml: Optional[str], bandwidth_hz: float,
@@ -264,9 +272,7 @@ class RunAnalysis:
     def kalibr_yaml(self) -> str:
         """Kalibr imu.yaml text (:func:`.kalibr.kalibr_imu_yaml`); Kalibr reads only Imu topics."""
         from memsgyro_sim.analysis.kalibr import kalibr_imu_yaml
-        if self.run.type_name != IMU_TYPE:
-            raise ValueError(f'--kalibr: Kalibr reads sensor_msgs/msg/Imu, but {self.run.topic} '
-                             f'is {self.run.type_name}; analyse the Imu topic (--topic)')
+        check_kalibr_topic(self.run)
         return kalibr_imu_yaml(self.terms, self.run.sampling.sample_rate_hz, self.run.topic)
 
     def plot(self, directory: Path) -> Dict[str, object]:
