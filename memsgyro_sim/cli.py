@@ -554,7 +554,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument('--bandwidth', type=float, default=10.0, metavar='HZ',
                    help='bandwidth for the MDR [Hz] (default 10)')
     s.add_argument('--settle', type=float, metavar='S', help='seconds dropped after each '
-                   'truth step (default: the first half of each plateau)')
+                   'truth step (default: half of each plateau, at most 1 s)')
     s.add_argument('--plot', metavar='DIR', help='write allan.png and rate_vs_truth.png here')
     s.add_argument('--kalibr', metavar='IMU_YAML', help='write Kalibr imu.yaml here')
 

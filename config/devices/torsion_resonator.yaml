@@ -10,9 +10,10 @@ sources: >
   cycles at 10 mTorr, i.e. damping ratio zeta = 0.03983 (ln(1/0.03) = 2 pi 14 zeta /
   sqrt(1 - zeta^2)). The device's dimensions were not published, so the H outline,
   thickness, gap and beam length are assumed; the beam width (3.8461 um) is fitted to the
-  1750 Hz ringing, the torsion mode's damped frequency (k = 2 G J / L with Roark's J). At 10 mTorr the rarefied squeeze film
-  under the bars gives a damping ratio of only about 1e-5 (Veijola's mu_eff, physics.md
-  section 3), far below what was measured, so the measured decay cannot come from the gas:
+  1750 Hz ringing, the torsion mode's damped frequency (k = 2 G J / L with Roark's J). At
+  10 mTorr the rarefied squeeze film under the bars gives a damping ratio of only about
+  2e-5 (Veijola's mu_eff, physics.md section 3), far below what was measured, so the
+  measured decay cannot come from the gas:
   the `measured_loss` bushing is a viscous torsional damper fitted to the measured decay
   (zeta = 0.03983 with the film's share subtracted). Its source is not modelled.
 environment:
