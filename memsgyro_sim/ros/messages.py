@@ -41,9 +41,9 @@ from memsgyro_sim.io.cdr import CdrLayout
 
 __all__ = [
     'CLOCK_QOS', 'CLOCK_SUB_QOS', 'COMMAND_QOS', 'COMMAND_TOPICS', 'DIAGNOSTICS_QOS',
-    'DIAGNOSTICS_TOPIC', 'DRIVE_STATE_NAMES', 'OUTPUT_QOS', 'OUTPUT_TOPICS', 'OutputMessages', 'clock_message',
-    'imu_from_message', 'ns_from_time', 'time_from_ns', 'type_name', 'unreported',
-    'vector3_stamped', 'vector_from_vector3',
+    'DIAGNOSTICS_TOPIC', 'DRIVE_STATE_NAMES', 'OUTPUT_QOS', 'OUTPUT_TOPICS', 'OutputMessages',
+    'clock_message', 'imu_from_message', 'ns_from_time', 'time_from_ns', 'type_name',
+    'unreported', 'vector3_stamped', 'vector_from_vector3',
 ]
 
 OUTPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
