@@ -124,6 +124,22 @@ def test_a_bandwidth_above_the_output_nyquist_is_refused_before_any_point(tmp_pa
     assert not out.exists()
 
 
+def test_a_failing_metric_group_leaves_the_others_values():
+    """A drive bias of 0 V has no noise budget (no force at the drive frequency): the row is
+    invalid and its MDR NaN, but the modes, which need no drive, are still in it (the whole
+    row was NaN before)."""
+    sweep = prepare_sweep('midos_gyro', ['gyro.drive.dc_bias=0,5'],
+                          metrics=['f_sense_hz', 'q_sense', 'mdr_rad_s'])
+    (zero, five) = sweep.spec.points()
+    row = sweep_module.evaluate_point(sweep, zero)
+    assert row['status'] == 'invalid' and 'gives no force' in row['reason']
+    assert math.isnan(row['mdr_rad_s'])
+    ok = sweep_module.evaluate_point(sweep, five)
+    assert ok['status'] == 'ok'
+    assert row['f_sense_hz'] == pytest.approx(ok['f_sense_hz'], rel=1e-9, abs=0)
+    assert row['q_sense'] > 0
+
+
 # --- RANGE syntax and seeds -------------------------------------------------------------------
 
 def test_ranges():

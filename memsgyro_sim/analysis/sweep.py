@@ -123,17 +123,23 @@ def evaluate_point(sweep: Sweep, point: Point, data: Optional[dict] = None) -> d
         changed = sweep.spec.apply(sweep.data, point.values) if data is None else data
         device = device_from_dict(changed, sweep.device)
         row.update(evaluate(device, list(sweep.metrics), sweep.options, point.seed))
-    except PointFailure as e:
-        row.update(status=e.status, reason=e.reason)
-    except (BadKeyPath, DeviceError) as e:
-        row.update(status='invalid', reason=str(e))
-    except PullIn as e:
-        row.update(status='pull_in', reason=str(e))
-    except FloatingPointError as e:
-        row.update(status='no_convergence', reason=f'FloatingPointError: {e}')
     except Exception as e:                         # noqa: BLE001 - the sweep carries on
-        row.update(status='error', reason=f'{type(e).__name__}: {e}')
+        row.update(getattr(e, 'partial_metrics', {}))     # the groups that did not fail
+        row['status'], row['reason'] = _failure(e)
     return row
+
+
+def _failure(e: Exception) -> tuple[str, str]:
+    """(status, reason) of a point whose evaluation raised `e`."""
+    if isinstance(e, PointFailure):
+        return e.status, e.reason
+    if isinstance(e, (BadKeyPath, DeviceError)):
+        return 'invalid', str(e)
+    if isinstance(e, PullIn):
+        return 'pull_in', str(e)
+    if isinstance(e, FloatingPointError):
+        return 'no_convergence', f'FloatingPointError: {e}'
+    return 'error', f'{type(e).__name__}: {e}'
 
 
 def evaluate_batch(sweep: Sweep, points: list[Point]) -> list[dict]:

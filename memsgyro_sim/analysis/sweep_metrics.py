@@ -134,12 +134,22 @@ class PointContext:
 
 
 def evaluate(device, names: list[str], options: EvalOptions, seed: int) -> dict[str, float]:
-    """{name: value} of the requested metrics; each needed group runs once."""
+    """{name: value} of the requested metrics; each needed group runs once. A group that
+    fails does not stop the others: its exception is raised once they have run, carrying
+    their values (NaN for the failed group's) as `partial_metrics`."""
     values: dict[str, float] = {}
     ctx = PointContext(device, options, seed)
+    failure = None
     for group in dict.fromkeys(METRICS[n].group for n in names):
-        values.update(_GROUPS[group](ctx))
-    return {n: float(values[n]) for n in names}
+        try:
+            values.update(_GROUPS[group](ctx))
+        except Exception as e:                 # noqa: BLE001 - raised below, the first one
+            failure = failure or e
+    result = {n: float(values.get(n, math.nan)) for n in names}
+    if failure is not None:
+        failure.partial_metrics = result
+        raise failure
+    return result
 
 
 # --- linearised model ------------------------------------------------------------------
