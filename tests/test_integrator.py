@@ -155,6 +155,27 @@ def test_pullin_raised_beyond_pullin_voltage(actuator):
     assert dyn.min_gap_fraction(ref.y[1]) > contact > dyn.min_gap_fraction(ref.y[2])
 
 
+def test_a_contact_in_a_block_of_its_own_ends_the_samples_at_the_last_free_state():
+    """midos_gyro's plate 0.5 um from contact, moving at 0.202 m/s toward the drive
+    electrode, with a voltage step at 2.5 dt: the run is cut into blocks of 2 steps and
+    0.5 dt, and the contact falls in the first step of the second block. With no sample
+    kept in between (sample_every huge, as dynamic_pullin runs), the samples are the start
+    and the last state free of contact at 2 dt (this raised IndexError on the empty
+    block)."""
+    dyn = Dynamics(DeviceModel.from_device(load_device('midos_gyro')))
+    dt = 1e-6
+    y0 = np.zeros(12)
+    y0[5], y0[11] = -9.0e-6, -0.202
+    inputs = Inputs(dyn.model.source_names, {'drive': Step(0.0, 1.0, 2.5 * dt)})
+    with pytest.raises(PullIn) as info:
+        LawsonRK4(dyn, dt).run(inputs, 10 * dt, y0, sample_every=10 ** 9)
+    e = info.value
+    assert e.t == pytest.approx(2.5 * dt, rel=1e-9)
+    assert e.trajectory.t == pytest.approx([0.0, 2 * dt], rel=1e-9, abs=0)
+    contact = dyn.model.device.contact_gap_fraction
+    assert dyn.min_gap_fraction(e.trajectory.y[-1]) > contact > e.gap_fraction
+
+
 def test_no_pullin_below_the_dynamic_threshold(actuator):
     """40 V (83 % of the static 48 V) applied as a step: the plate overshoots and settles;
     the gap never closes by half (measured: by 25 %), and no PullIn is raised."""

@@ -418,16 +418,12 @@ class LawsonRK4:
                     # The samples end with the last state free of contact: the step that
                     # closed the gap may carry the body through the electrode.
                     keep[hit:] = False
-                    if hit > 0:
-                        keep[hit - 1] = True
                     ts.append(times[keep])
                     ys.append(states[keep])
-                    if hit == 0 and ts[-2][-1] != start:
-                        ts.append(np.array([start]))
-                        ys.append(y[None, :])
+                    free = (times[hit - 1], states[hit - 1]) if hit > 0 else (start, y)
                     raise PullIn(float(times[hit]), states[hit],
                                  self.dyn.min_gap_fraction(states[hit]),
-                                 Trajectory(np.concatenate(ts), np.concatenate(ys)))
+                                 _ending_with(ts, ys, *free))
                 if not np.all(np.isfinite(states[-1])):
                     raise FloatingPointError(f'state became non-finite before t = {b:.6g} s')
                 ts.append(times[keep])
@@ -435,10 +431,16 @@ class LawsonRK4:
                 count += n
                 y = states[-1]
                 start = start + n * h
-        if ts[-1].size == 0 or ts[-1][-1] != start:
-            ts.append(np.array([start]))
-            ys.append(y[None, :])
-        return Trajectory(np.concatenate(ts), np.concatenate(ys))
+        return _ending_with(ts, ys, start, y)
+
+
+def _ending_with(ts: list, ys: list, t: float, y: np.ndarray) -> Trajectory:
+    """The sampled blocks (ts[0] holds the start) as one Trajectory whose last sample is
+    (t, y): appended unless the last kept sample is that one already."""
+    t_all, y_all = np.concatenate(ts), np.concatenate(ys)
+    if t_all[-1] != t:
+        t_all, y_all = np.r_[t_all, t], np.vstack([y_all, y])
+    return Trajectory(t_all, y_all)
 
 
 def reference_solution(dynamics: Dynamics, inputs: Inputs, t_eval: np.ndarray, y0=None,
