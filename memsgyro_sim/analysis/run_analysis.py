@@ -82,7 +82,6 @@ def physics_prediction(device_yaml: Optional[str], bandwidth_hz: float,
         return None, f'no noise budget for the recorded device: {exc}'
 
 
-
 @dataclass
 class RunAnalysis:
     """Everything ``memsgyro analyze`` reports about one run."""

@@ -110,7 +110,6 @@ def prepare_sweep(device: str, params: list[str], samples: int = 1, seed: int = 
     return Sweep(device, data, spec, tuple(names), options)
 
 
-
 def evaluate_point(sweep: Sweep, point: Point, data: Optional[dict] = None) -> dict:
     """The row of one point: index, seed, parameter values, status, reason, metrics.
 
