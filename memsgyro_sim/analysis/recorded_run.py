@@ -48,8 +48,8 @@ from memsgyro_sim.io.reader import list_topics, read_messages, read_metadata
 
 __all__ = [
     'AXES', 'DEVICE_METADATA_KEY', 'DEVICE_METADATA_NAME', 'GAP_FACTOR', 'IMU_TYPE',
-    'NOT_OUTPUT_NAMES', 'VECTOR3_TYPE', 'Gap', 'RecordedRun', 'RecordedRunError', 'Sampling',
-    'choose_topic', 'load_recorded_run', 'truth_topic_for',
+    'NOT_OUTPUT_NAMES', 'RUN_METADATA_NAME', 'VECTOR3_TYPE', 'Gap', 'RecordedRun',
+    'RecordedRunError', 'Sampling', 'choose_topic', 'load_recorded_run', 'truth_topic_for',
 ]
 
 IMU_TYPE = 'sensor_msgs/msg/Imu'
@@ -65,7 +65,8 @@ NOT_OUTPUT_NAMES = (TRUTH_NAME, 'quadrature', 'frame/angular_velocity',
 OUTPUT_NAMES = ('imu/data_raw', 'rate')
 #: MCAP metadata record (name, key) holding the device YAML text of the run.
 DEVICE_METADATA_NAME = 'device'
-RUN_METADATA_NAME = 'memsgyro_sim'    # the run's record: seed, drive_mode, ... (ros.recording)
+#: MCAP metadata record of the run (seed, drive_mode, ...; written by ros.recording).
+RUN_METADATA_NAME = 'memsgyro_sim'
 DEVICE_METADATA_KEY = 'yaml'
 AXES = ('x', 'y', 'z')
 #: A stamp step longer than this many median steps is a gap.

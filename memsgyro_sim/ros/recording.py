@@ -26,15 +26,16 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.qos import QoSProfile
 
 from memsgyro_sim import __version__
+from memsgyro_sim.analysis.recorded_run import (DEVICE_METADATA_KEY, DEVICE_METADATA_NAME,
+                                                RUN_METADATA_NAME)
 from memsgyro_sim.io.recorder import McapRecorder, RecorderStats
 from memsgyro_sim.ros.messages import (
     COMMAND_QOS, COMMAND_TOPICS, DIAGNOSTICS_QOS, DIAGNOSTICS_TOPIC, OUTPUT_QOS, OUTPUT_TOPICS,
     type_name)
 from memsgyro_sim.ros.parameters import parameters_yaml
 
-__all__ = ['METADATA_NAME', 'RunRecording', 'default_topic_names', 'emit', 'run_topics']
+__all__ = ['RunRecording', 'default_topic_names', 'emit', 'run_topics']
 
-METADATA_NAME = 'memsgyro_sim'
 FLUSH_INTERVAL_S = 1.0
 
 
@@ -82,14 +83,15 @@ class RunRecording:
         }
         if start_time_ns is not None:
             self.start(start_time_ns)
-        self._recorder.add_metadata('device', {'name': device_name, 'yaml': device_yaml})
+        self._recorder.add_metadata(DEVICE_METADATA_NAME, {'name': device_name,
+                                                           DEVICE_METADATA_KEY: device_yaml})
         self._recorder.add_metadata('parameters', {
             'params_file': parameters_yaml(node_name, parameters)})
 
     def start(self, start_time_ns: int) -> None:
         """Write the ``memsgyro_sim`` record once the stamp of sim time 0 is known."""
         if self._run is not None:
-            self._recorder.add_metadata(METADATA_NAME, {
+            self._recorder.add_metadata(RUN_METADATA_NAME, {
                 **self._run, 'start_time_ns': str(int(start_time_ns))})
             self._run = None
 
@@ -126,7 +128,7 @@ class RunRecording:
         ``memsgyro_sim`` record here, without ``start_time_ns``.
         """
         if self._run is not None and not self._recorder.closed:
-            self._recorder.add_metadata(METADATA_NAME, self._run)
+            self._recorder.add_metadata(RUN_METADATA_NAME, self._run)
             self._run = None
         self._recorder.close()
 

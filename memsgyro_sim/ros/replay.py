@@ -32,10 +32,10 @@ from typing import Any, Iterator, Optional, Sequence, Tuple, Union
 from mcap.exceptions import EndOfFile, McapError
 from mcap.reader import make_reader
 
+from memsgyro_sim.analysis.recorded_run import RUN_METADATA_NAME
 from memsgyro_sim.io.reader import (
     list_topics, mcap_files, message_class, offered_qos, read_messages, read_metadata)
 from memsgyro_sim.ros.messages import clock_message, CLOCK_QOS, OUTPUT_QOS
-from memsgyro_sim.ros.recording import METADATA_NAME
 
 __all__ = ['CLOCK_TOPIC', 'Event', 'Replayer', 'replay', 'replay_qos']
 
@@ -119,7 +119,7 @@ class Replayer:
         if self.clock_period_ns is not None:
             from rosgraph_msgs.msg import Clock
             self._clock_pub = node.create_publisher(Clock, CLOCK_TOPIC, CLOCK_QOS)
-        run = read_metadata(self.path).get(METADATA_NAME, {})
+        run = read_metadata(self.path).get(RUN_METADATA_NAME, {})
         self.start_ns = int(run['start_time_ns']) if 'start_time_ns' in run else None
         self.end_ns = _end_time(self.path)
 
