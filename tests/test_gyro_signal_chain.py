@@ -21,6 +21,7 @@ from memsgyro_sim.analysis.noise_budget import noise_budget
 from memsgyro_sim.model.assembly import DeviceModel
 from memsgyro_sim.model.device import device_from_dict, device_yaml_text
 from memsgyro_sim.model.dynamics import Dynamics
+from memsgyro_sim.sim import gyro_loop as gl
 from memsgyro_sim.sim.gyro import GyroSimulator
 
 EPS0 = 8.8541878128e-12          # F/m, CODATA 2018
@@ -362,6 +363,81 @@ def test_the_budget_of_a_drive_not_in_closed_loop_is_refused(mode):
     with pytest.raises(ValueError, match=r"^gyro\.drive\.mode: the noise budget is the "
                                          r"closed-loop gyro's.*allowed: closed_loop"):
         noise_budget(device_from_dict(data))
+
+
+OPEN_LOOP_SETTLE_S = 1.5       # 13 drive envelope time constants 2 Q_d / w_d (0.113 s)
+
+
+def open_loop(frequency=None, ac_amplitude=None, **noise):
+    data = midos_data()
+    data['gyro']['drive'].update(mode='open_loop')
+    if frequency is not None:
+        data['gyro']['drive']['frequency'] = frequency
+    if ac_amplitude is not None:
+        data['gyro']['drive']['ac_amplitude'] = ac_amplitude
+    if noise:
+        data['gyro']['noise'] = noise
+    return device_from_dict(data)
+
+
+@pytest.mark.parametrize('frequency', [None, 1980.0])
+def test_an_open_loop_drive_reads_the_rate(frequency):
+    """Open loop at 0.05 V, at the lock frequency and at 1980 Hz (8 Hz, three half-power
+    bandwidths, below it): the output reads the commanded 0.5 rad/s, and the demodulated
+    sense amplitude (rate times scale factor) is the 2-DOF closed form 2 W X0 w / |w_s^2 -
+    w^2| (Q_s's term 2e-12) at the NCO's w and the drive amplitude X0 the run shows.
+    Measured within 2e-6 (rate; tolerance 1e-4, above what e^-13 of the transients from rest
+    leave) and 3.4e-5 (closed form; 1e-3, as for the closed loop above). Before, the output
+    was the sense channel over the closed-loop scale factor: 0.634 rad/s at the lock."""
+    sim = GyroSimulator(open_loop(frequency), noise=False)
+    sim.set_frame_rate([0.5, 0.0, 0.0])
+    mean, _ = settle_mean(sim, OPEN_LOOP_SETTLE_S, 0.3)
+    assert mean['rate'] == pytest.approx(0.5, rel=1e-4, abs=0)
+    k, inert = stiffness_and_inertia(midos_data())
+    w_s = math.sqrt(k['y'] / inert['y'])
+    w = 2 * math.pi * (frequency or sim.response.drive_frequency)
+    assert mean['drive_frequency'] == pytest.approx(w / (2 * math.pi), rel=1e-12, abs=0)
+    y0 = 2 * 0.5 * mean['drive_amplitude'] * w / abs(w_s ** 2 - w ** 2)
+    assert mean['rate'] * sim.scale_factor == pytest.approx(y0, rel=1e-3, abs=0)
+
+
+def test_the_linearised_open_loop_response_is_the_runs_at_small_amplitude():
+    """The linearised forced response (`open_loop_sense`, calibrate=False) against the
+    noise-free runs that calibrate the output. The two differ by 9 % in scale factor and
+    0.45 rad (26 degrees) in phase at 0.05 V (1.4 um of drive) through the parallel-plate
+    force's amplitude-dependent spring, which goes as X^2: 1e-4 of that at 0.0005 V, 4.5e-5
+    rad. Measured there 2.4e-5 and 7e-5 rad: tolerances 1e-4 and 2e-4 rad; at 0.05 V the
+    difference is checked to be above 5 % and 20 degrees (the runs are needed)."""
+    for volts, agree in ((0.0005, True), (None, False)):
+        dev = open_loop(ac_amplitude=volts)
+        lin = GyroSimulator(dev, noise=False, calibrate=False)
+        run = GyroSimulator(dev, noise=False)
+        phase = [np.angle(complex(*sim._p[[gl.P_RR, gl.P_RI]])) for sim in (lin, run)]
+        ratio = run.scale_factor / lin.scale_factor
+        if agree:
+            assert ratio == pytest.approx(1.0, rel=0, abs=1e-4)
+            assert phase[1] == pytest.approx(phase[0], rel=0, abs=2e-4)
+        else:
+            assert abs(ratio - 1.0) > 0.05 and abs(phase[1] - phase[0]) > math.radians(20)
+
+
+def test_open_loop_rate_noise_matches_its_variance():
+    """The published variance (the Imu's covariance) in open loop: the budget's over the
+    squared ratio of the scale factors (1.41: half the closed loop's variance). Readout
+    noise only; 3 s of a 100 Hz-wide output hold ~600 independent samples, so the standard
+    deviation scatters by ~3 %: tolerance 12 %."""
+    sim = GyroSimulator(open_loop(readout=True, thermomechanical=False), seed=5)
+    closed = GyroSimulator(noise_only('readout'), seed=5)
+    assert sim.rate_variance == pytest.approx(
+        closed.rate_variance * (closed.scale_factor / sim.scale_factor) ** 2, rel=1e-12, abs=0)
+    sim.run(OPEN_LOOP_SETTLE_S)
+    s = sim.run(3.0)
+    assert np.std(s.rate) == pytest.approx(math.sqrt(sim.rate_variance), rel=0.12)
+
+
+def test_an_open_loop_drive_without_amplitude_is_refused_by_name():
+    with pytest.raises(ValueError, match=r'^gyro\.drive\.ac_amplitude: 0 V in open_loop'):
+        GyroSimulator(open_loop(ac_amplitude=0.0), noise=False)
 
 
 def test_a_drive_bias_turned_over_while_running_keeps_the_lock():

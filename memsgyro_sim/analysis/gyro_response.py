@@ -216,23 +216,9 @@ def gyro_response(dyn: Dynamics, drive_bias=None, sense_bias=None) -> GyroRespon
     state = state / state[i_d]           # drive motion per metre of amplitude (z = cos phi)
     quad = state[i_s]
 
-    # Coriolis forcing: bilinear in frame rate and drive motion, by central differences.
-    scale = state_scales(dyn)[i_d] * 1e-2
-    dw_rate = 1e-3
-
-    def coriolis(axis):
-        wv = np.zeros(3)
-        wv[axis] = dw_rate
-
-        def d_rate(y):
-            return (dyn(y, volts, w_frame=wv) - dyn(y, volts, w_frame=-wv)) / (2 * dw_rate)
-        c = np.zeros(12, complex)
-        for part, unit_ in ((state.real, 1.0), (state.imag, 1j)):
-            c += unit_ * (d_rate(y_eq + scale * part) - d_rate(y_eq - scale * part)) / (2 * scale)
-        return c, np.linalg.solve(1j * w_lock * np.eye(12) - J, c)[i_s]
-
     ax = AXES[cfg.rate_axis]
-    per_axis = [coriolis(a) for a in range(3)]
+    per_axis = [coriolis_response(dyn, y_eq, volts, J, state, w_lock, a, i_d, i_s)
+                for a in range(3)]
     c, sense = per_axis[ax]
     size = [abs(s_) for _, s_ in per_axis]
     if not size[ax] > RATE_AXIS_MIN * max(size):
@@ -247,6 +233,37 @@ def gyro_response(dyn: Dynamics, drive_bias=None, sense_bias=None) -> GyroRespon
     return GyroResponse(y_eq, volts, J, b, polarity, i_d, i_s, ax, w_lock / (2 * np.pi),
                         float(abs(drive_phasor(w_lock))), float(tau), complex(sense),
                         complex(quad), md.frequency_hz, ms.frequency_hz, md.q, ms.q, c)
+
+
+def coriolis_response(dyn: Dynamics, y_eq, volts, J, motion, w, axis: int, drive_index: int,
+                      sense_index: int) -> tuple[np.ndarray, complex]:
+    """The Coriolis input c (12,) per rad/s about frame axis `axis` under the drive motion
+    phasor `motion` (12,; 1 at drive_index: per metre of drive) at w rad/s, and the sense
+    coordinate's phasor (j w 1 - J)^-1 c there: c is the part of dy/dt bilinear in the frame
+    rate and the motion, by central differences in both (module docstring)."""
+    scale = state_scales(dyn)[drive_index] * 1e-2
+    wv = np.zeros(3)
+    wv[axis] = dw_rate = 1e-3
+
+    def d_rate(y):
+        return (dyn(y, volts, w_frame=wv) - dyn(y, volts, w_frame=-wv)) / (2 * dw_rate)
+    c = np.zeros(12, complex)
+    for part, unit_ in ((motion.real, 1.0), (motion.imag, 1j)):
+        c += unit_ * (d_rate(y_eq + scale * part) - d_rate(y_eq - scale * part)) / (2 * scale)
+    return c, complex(np.linalg.solve(1j * w * np.eye(12) - J, c)[sense_index])
+
+
+def open_loop_sense(dyn: Dynamics, resp: GyroResponse, f_hz: float) -> complex:
+    """Sense phasor [m per (rad/s) per V of V_ac] of a drive held open loop at f_hz: the drive
+    motion there is the forced response (j w 1 - J)^-1 (-j b) V_ac to V_ac sin(phi) (module
+    docstring), and its Coriolis input is linear in it. At the lock frequency it is
+    sense_phasor times drive_gain."""
+    w = 2 * np.pi * f_hz
+    motion = np.linalg.solve(1j * w * np.eye(12) - resp.J, -1j * resp.b_drive)
+    drive = motion[resp.drive_index]
+    _, sense = coriolis_response(dyn, resp.y_eq, resp.volts, resp.J, motion / drive, w,
+                                 resp.rate_axis, resp.drive_index, resp.sense_index)
+    return sense * drive
 
 
 def check_drive_reachable(resp: GyroResponse, cfg: GyroConfig) -> None:

@@ -41,10 +41,11 @@ class DriveConfig(StrictModel):
     mode: Literal['closed_loop', 'open_loop', 'direct'] = Field(
         'closed_loop', description='closed_loop: PLL locks the frequency to the drive '
         'resonance and AGC holds the amplitude; open_loop: fixed frequency and AC amplitude; '
-        'direct: the drive voltage is applied as commanded. The noise budget (memsgyro mdr) '
-        'is closed_loop\'s; in the other two the rate output is the demodulated sense '
-        'channel over the closed-loop scale factor, the rate only for a drive at the '
-        'set-point amplitude at resonance')
+        'direct: the drive voltage is applied as commanded. The rate output is calibrated at '
+        'the file\'s operating point: closed_loop at the set-point amplitude at the lock; '
+        'open_loop by noise-free runs at its frequency and AC amplitude; direct as '
+        'closed_loop, so it reads the rate only for a drive at the set-point amplitude at '
+        'resonance. The noise budget (memsgyro mdr) is closed_loop\'s')
     source: str = Field('drive', description='voltage source of the drive electrodes')
     dof: Dof = Field('z', description='coordinate of the drive motion')
     dc_bias: Real = Field(5.0, ge=-1000, le=1000, json_schema_extra=unit('V'),

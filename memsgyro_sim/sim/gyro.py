@@ -29,11 +29,12 @@ from scipy.constants import Boltzmann
 from scipy.linalg import expm
 
 from memsgyro_sim.analysis.equilibrium import RateJacobian, state_scales
-from memsgyro_sim.analysis.gyro_response import check_drive_reachable, gyro_config, gyro_response
+from memsgyro_sim.analysis.gyro_response import (check_drive_reachable, gyro_config, gyro_response,
+                                                 open_loop_sense)
 from memsgyro_sim.analysis.noise_budget import budget_from_response
 from memsgyro_sim.arguments import finite_number, flag
 from memsgyro_sim.model.assembly import DeviceModel
-from memsgyro_sim.model.device import as_device, Device
+from memsgyro_sim.model.device import as_device, Device, DeviceError
 from memsgyro_sim.model.dynamics import Dynamics
 from memsgyro_sim.model.gyro_config import DOF_NAMES
 from memsgyro_sim.sim import gyro_loop as gl
@@ -57,6 +58,9 @@ DETECTOR_ORDER = 4
 # command plus this fraction of full scale: at 10 steps per millisecond the sense error
 # over 50 ms is 3.3e-5 with W_L = W, 3.4e-5 at 1.5 % off, 5.2e-5 at 5 % (performance.md).
 RELINEARISE_REL, RELINEARISE_ABS = 0.015, 1e-4
+# open_loop's calibration runs (`_calibrate_by_runs`) last this many drive envelope time
+# constants 2 Q / w_d: the transient from rest has decayed to e^-12 ~ 6e-6 of the motion.
+CALIBRATION_TAUS = 12.0
 # Linearisations kept for reuse (~15 kB each): a rate that comes back (a rate table's
 # plateaus, an oscillating manoeuvre) takes the kept one nearest to it within the bound
 # above instead of a new one (0.45 ms); beyond this many the least recently used goes.
@@ -122,14 +126,18 @@ class GyroSimulator:
 
     def __init__(self, device: Union[str, Device], seed: int = 0,
                  drive_mode: Optional[str] = None, output_rate: Optional[float] = None,
-                 bandwidth: Optional[float] = None, noise: bool = True):
+                 bandwidth: Optional[float] = None, noise: bool = True,
+                 calibrate: bool = True):
         """device: a bundled name (``memsgyro_sim.model.device.bundled_device_names()``), a
         YAML path or a Device; seed: integer >= 0 of the noise stream; drive_mode:
         'closed_loop', 'open_loop' or 'direct' (default: the file's gyro.drive.mode);
         output_rate [Hz] and bandwidth [Hz] of the rate output (default: the file's
         gyro.sense); noise: False switches every noise source off. Raises DeviceError for a
         device it cannot run (no gyro section, biases past pull-in, a set-point the AGC
-        cannot reach), ValueError / TypeError naming a bad argument. Then set_frame_rate
+        cannot reach), ValueError / TypeError naming a bad argument. calibrate (open_loop
+        only): the rate output's scale factor and phase from noise-free runs of the device
+        (`_calibrate_by_runs`); False keeps those of the linearised forced response. Then
+        set_frame_rate
         [rad/s], set_specific_force [m/s^2], set_drive_voltage / set_drive_bias [V], and
         advance(n) or run(seconds) for the samples (GyroSamples, SI units).
         """
@@ -187,7 +195,20 @@ class GyroSimulator:
         self._sos_d = butter_sos(DETECTOR_ORDER, cfg.drive.detector_bandwidth, 1.0 / h)
         self._sos_s = butter_sos(cfg.sense.filter_order, self.bandwidth, 1.0 / h)
 
-        self.scale_factor = resp.scale_factor(cfg.drive.amplitude_setpoint)
+        # The rate output's calibration, at the device file's operating point: closed loop
+        # and direct, the set-point amplitude at the lock; open loop, the drive at its fixed
+        # frequency and AC amplitude (linearised here, then from runs at the end). Commands
+        # that move the drive from there move the output with it, as on a gyro calibrated
+        # once.
+        R = resp.demod_phasor
+        self.scale_factor = sf_closed = resp.scale_factor(cfg.drive.amplitude_setpoint)
+        open_loop = self.drive_mode == 'open_loop'
+        if open_loop:
+            if cfg.drive.ac_amplitude == 0.0:
+                raise DeviceError('gyro.drive.ac_amplitude: 0 V in open_loop leaves the drive '
+                                  'at rest, so no rate reaches the sense output; allowed: > 0')
+            sense = open_loop_sense(self.dyn, resp, f_start) * cfg.drive.ac_amplitude
+            self.scale_factor, R = abs(sense), sense / abs(sense)
         wd = resp.omega
         tau = resp.drive_tau
         w_p, w_a = 2 * np.pi * cfg.drive.pll_bandwidth, 2 * np.pi * cfg.drive.agc_bandwidth
@@ -204,7 +225,6 @@ class GyroSimulator:
         p[gl.P_KP_AGC] = max(z2 * w_a * tau - 1, 0.0) / g_norm
         p[gl.P_KI_AGC] = w_a ** 2 * tau / g_norm
         p[gl.P_WC] = 2 * np.pi * f_start
-        R = resp.demod_phasor
         p[gl.P_RR], p[gl.P_RI] = R.real, R.imag
         p[gl.P_SF] = self.scale_factor
         p[gl.P_ID], p[gl.P_IS] = resp.drive_index, resp.sense_index
@@ -244,7 +264,47 @@ class GyroSimulator:
                                 'open_loop': cfg.drive.ac_amplitude,
                                 'direct': 0.0}[self.drive_mode]
         self._vbase = resp.volts.copy()
+        if open_loop and calibrate:
+            self._calibrate_by_runs()
+        # Every source of the budget reaches the output as sense motion over the rate
+        # response X |S| (`budget_from_response`), so the variance goes as 1 / SF^2: exact for
+        # an open-loop drive at the lock frequency; off it the band's shape is the lock's.
+        self.rate_variance *= (sf_closed / self.scale_factor) ** 2
         self.reset()
+
+    def _calibrate_by_runs(self) -> None:
+        """open_loop: the scale factor and demodulation phase that make the rate output read a
+        rate, from two noise-free runs of this device from rest at +-W about the rate axis
+        (W a tenth of full scale; the difference cancels the quadrature and the W^2 terms),
+        each CALIBRATION_TAUS drive envelope time constants long, the output averaged over
+        the last fifth. The linearised forced response misses the steady state: the
+        parallel-plate force's spring depends on the drive amplitude and moves the resonance
+        by a fraction of its bandwidth (midos_gyro at 0.05 V: 26 deg and 9 %), which an
+        open-loop drive, unlike the PLL, does not follow. It takes 2 x 1.36 s of simulated
+        time for midos_gyro (~0.15 s of wall time), in proportion to Q_d for others."""
+        twin = GyroSimulator(self.device, drive_mode='open_loop', output_rate=self.output_rate,
+                             bandwidth=self.bandwidth, noise=False, calibrate=False)
+        n = int(np.ceil(CALIBRATION_TAUS * self.response.drive_tau * self.output_rate))
+        w_cal = 0.1 * self.full_scale
+        g, pulled_in = 0j, False                # (I + j Q) per rad/s, in the twin's units
+        for sign in (1.0, -1.0):
+            w = np.zeros(3)
+            w[self.rate_axis] = sign * w_cal
+            twin.set_frame_rate(w)
+            twin.reset()
+            out = twin.advance(n)
+            last = slice(-max(n // 5, 1), None)
+            g += sign * complex(np.mean(out.rate[last]), np.mean(out.quadrature[last]))
+            pulled_in = pulled_in or twin.pulled_in
+        g /= 2 * w_cal
+        if pulled_in or not (np.isfinite(g) and abs(g) > 0):
+            raise DeviceError('gyro.drive.ac_amplitude: the open-loop drive at '
+                              f'{self.config.drive.ac_amplitude:g} V gives no rate output '
+                              '(pulled in, or no drive motion); allowed: a smaller amplitude')
+        self.scale_factor *= abs(g)
+        R = complex(self._p[gl.P_RR], self._p[gl.P_RI]) * g / abs(g)
+        self._p[gl.P_SF] = self.scale_factor
+        self._p[gl.P_RR], self._p[gl.P_RI] = R.real, R.imag
 
     # --- state ---------------------------------------------------------------------------
     def reset(self, state=None, seed: Optional[int] = None) -> None:
