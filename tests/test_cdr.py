@@ -157,6 +157,21 @@ def test_a_rate_beyond_full_scale_carries_the_unmeasured_variance():
     assert covariance == [2.5e-7, 1.2e3, 2.5e-7]       # |rate| <= full scale is measured
 
 
+@pytest.mark.parametrize('needs_lock', [False, True])
+def test_an_unlocked_closed_loop_sample_carries_the_unmeasured_variance(needs_lock):
+    """A closed-loop gyro's output before its drive has locked is a transient, not the rate
+    with the stated noise (the drive still builds up); an open-loop or direct drive never
+    reports a lock, so there the flag does not count."""
+    s = random_samples(3, 1)
+    s.rate[:] = [0.5, 0.5, 0.5]
+    s.pulled_in[:] = False
+    s.locked[:] = [False, True, False]
+    out = OutputMessages('imu_link', 2, 2.5e-7, 1.2e3, DOF, FULL_SCALE, needs_lock=needs_lock)
+    covariance = [deserialize_message(dict(group)['imu/data_raw'], Imu)
+                  .angular_velocity_covariance[8] for _, group in out.messages(s, [1, 2, 3])]
+    assert covariance == ([1.2e3, 2.5e-7, 1.2e3] if needs_lock else [2.5e-7] * 3)
+
+
 def test_no_rows_no_messages():
     out = OutputMessages('imu_link', 0, 1.0, 1.0, DOF)
     assert list(out.messages(random_samples(3, 0), [1, 2, 3], [])) == []

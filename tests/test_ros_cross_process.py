@@ -98,7 +98,9 @@ def test_imu_follows_the_rate_table_after_settling(colcon_install):
     assert len(imu) >= 0.9 * n and len(truth) >= 0.9 * n, (len(imu), len(truth))
     t = np.array([_stamp(m) for m in imu])
     rate = np.array([m.angular_velocity.x for m in imu])
-    variance = imu[0].angular_velocity_covariance[0]
+    # The rate noise's variance once the drive has locked (before it: the unmeasured one).
+    variance = imu[-1].angular_velocity_covariance[0]
+    assert imu[0].angular_velocity_covariance[0] > 1e6 * variance
     truth_at = dict(zip((_stamp(m) for m in truth), (m.vector.x for m in truth)))
     applied = np.array([truth_at.get(s, math.nan) for s in t])
     assert np.all(np.isfinite(rate))

@@ -105,14 +105,15 @@ def test_outputs_stamps_and_rep145_conventions(ctx):
         T0 + k * MS for k in range(1, n + 1)}
 
     imu, rate, quad = (probe.got[t] for t in ('imu/data_raw', 'rate', 'quadrature'))
-    # REP 145: unreported fields have covariance[0] = -1; the sensitive axis (x) carries the
-    # noise variance; the unmeasured axes have the variance of the largest accepted rate.
+    # REP 145: unreported fields have covariance[0] = -1; the unmeasured axes have the
+    # variance of the largest accepted rate, and so has the sensitive axis (x) while the
+    # drive has not locked (its first ~0.12 s; see the next test for the locked variance).
     big = sim.max_frame_rate ** 2
+    assert [d.position[3] for d in probe.got['drive/state']] == [0.0] * n     # not locked
     for m in imu:
         assert m.orientation_covariance[0] == -1.0
         assert m.linear_acceleration_covariance[0] == -1.0
-        assert list(m.angular_velocity_covariance) == [
-            sim.rate_variance, 0, 0, 0, big, 0, 0, 0, big]
+        assert list(m.angular_velocity_covariance) == [big, 0, 0, 0, big, 0, 0, 0, big]
         assert (m.angular_velocity.y, m.angular_velocity.z) == (0.0, 0.0)
     assert sim.rate_variance > 0 and big >= 100.0
     assert [m.angular_velocity.x for m in imu] == [m.vector.x for m in rate]
@@ -227,20 +228,25 @@ def test_external_mode_follows_a_best_effort_clock(ctx):
 
 def test_a_rate_beyond_full_scale_is_published_unmeasured_and_diagnosed(ctx):
     """midos_gyro's full scale is 10 rad/s: a 30 rad/s rate (within the 100 rad/s the node
-    accepts) is measured, ~30, but its samples carry the unmeasured variance."""
-    node = make_node(ctx, time_mode='external', noise=False)
+    accepts) is measured, ~30, but its samples carry the unmeasured variance; at rest, once
+    the drive has locked, the output carries the rate noise's."""
+    node = make_node(ctx, time_mode='external')
     probe = Probe(ctx, node)
     probe.subscribe('imu/data_raw', Imu)
     sim = node.run.sim
     probe.clock(T0)
+    for k in range(1, 3):
+        probe.clock(T0 + k * 100 * MS)       # past the 0.15 s lock
+    locked = probe.wait_for('imu/data_raw', 200)[-1]
+    assert list(locked.angular_velocity_covariance)[::4] == [
+        sim.rate_variance, sim.max_frame_rate ** 2, sim.max_frame_rate ** 2]
+    assert sim.rate_variance > 0
     probe.send('frame/angular_velocity', vec(30.0))
-    for k in range(1, 4):
-        probe.clock(T0 + k * 100 * MS)       # past the 0.15 s lock and the filter's settling
-    last = probe.wait_for('imu/data_raw', 300)[-1]
+    for k in range(3, 5):
+        probe.clock(T0 + k * 100 * MS)       # past the filter's settling
+    last = probe.wait_for('imu/data_raw', 400)[-1]
     assert last.angular_velocity.x == pytest.approx(30.0, rel=0.02)
     assert last.angular_velocity_covariance[0] == sim.max_frame_rate ** 2
-    first = probe.got['imu/data_raw'][0]
-    assert first.angular_velocity_covariance[0] == sim.rate_variance    # still within
     st, values = status(node.publish_diagnostics(), 'simulation')
     assert st.level == DiagnosticStatus.WARN and 'beyond the full scale of +-10' in st.message
     assert 0 < int(values['samples beyond full scale']) < 300

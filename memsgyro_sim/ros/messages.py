@@ -19,7 +19,10 @@ Covariance convention on ``imu/data_raw`` (REP 145, sensor_msgs/Imu comments):
   in, the sensitive axis measures nothing either: from that sample on it carries
   ``unmeasured_variance`` too (the fault itself is on ``/diagnostics``). So does a sample
   whose rate lies beyond the device's ``gyro.full_scale`` (``full_scale``): the rate is
-  published as measured, but outside the rated range its noise figure does not hold.
+  published as measured, but outside the rated range its noise figure does not hold. With a
+  closed-loop drive (``needs_lock``) so does every sample taken while the drive loop is not
+  locked (start-up, a lost lock): the output is not yet, or no longer, the rate with that
+  noise (midos_gyro reads 0.3 to 1.24 rad/s for 1 rad/s in its first 40 ms).
 
 ``rate`` and ``quadrature`` (Vector3Stamped, no covariance field) carry NaN on the two
 unmeasured axes for the same reason: a NaN says "not measured", a 0.0 would say "no rotation".
@@ -142,9 +145,10 @@ class OutputMessages:
 
     def __init__(self, frame_id: str, rate_axis: int, rate_variance: float,
                  unmeasured_variance: float, dof_names: Sequence[str],
-                 full_scale: float = np.inf) -> None:
+                 full_scale: float = np.inf, needs_lock: bool = False) -> None:
         self.rate_axis = int(rate_axis)
         self.full_scale = float(full_scale)
+        self.needs_lock = bool(needs_lock)
         self.dof_names = list(dof_names)
         cov = np.diag([float(unmeasured_variance)] * 3)
         self._dead_covariance = cov.flatten()                    # after pull-in (a copy)
@@ -201,6 +205,8 @@ class OutputMessages:
         w = np.zeros((n, 3))
         w[:, self.rate_axis] = rate
         unmeasured = np.asarray(samples.pulled_in)[rows] | (np.abs(rate) > self.full_scale)
+        if self.needs_lock:
+            unmeasured |= ~np.asarray(samples.locked, bool)[rows]
         one_axis = np.full((n, 3), np.nan)
         one_axis[:, self.rate_axis] = rate
         quadrature = np.full((n, 3), np.nan)

@@ -50,7 +50,8 @@ class GyroRun:
             signed_drive_voltage=sim.drive_mode == 'direct')
         # Unmeasured axes: the square of the largest frame rate accepted (messages.py).
         self.out = OutputMessages(frame_id, sim.rate_axis, sim.rate_variance,
-                                  sim.max_frame_rate ** 2, sim.dof_names, sim.full_scale)
+                                  sim.max_frame_rate ** 2, sim.dof_names, sim.full_scale,
+                                  needs_lock=sim.drive_mode == 'closed_loop')
         self.recording = recording
         self.start_ns: Optional[int] = None
         self._pre_start: List[Tuple[str, Any]] = []
