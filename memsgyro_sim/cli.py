@@ -31,7 +31,9 @@ import argparse
 import json
 import math
 import os
+import signal
 import sys
+import threading
 from pathlib import Path
 from typing import Callable, Optional, Sequence, TextIO
 
@@ -587,8 +589,17 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         print(f'memsgyro {args.command}: warning: {message}', file=sys.stderr)
 
     shown, warnings.showwarning = warnings.showwarning, show_warning
+    # SIGTERM (a timeout, a job scheduler) stops a run as Ctrl-C does: the files it writes
+    # are finished on the way out. rclpy replaces the handler where a command starts it.
+    terminate = signal.getsignal(signal.SIGTERM)
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _interrupt)
     try:
         return args.func(args)
+    except KeyboardInterrupt as e:
+        name = e.args[0] if e.args else 'SIGINT'
+        print(f'memsgyro {args.command}: stopped by {name}', file=sys.stderr)
+        return 128 + signal.Signals[name].value
     except (DeviceError, UsageError, ValueError, KeyError, FileNotFoundError) as e:
         msg = e.args[0] if isinstance(e, KeyError) and e.args else str(e)
         print(f'memsgyro {args.command}: error: {msg}', file=sys.stderr)
@@ -601,6 +612,13 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         return 1
     finally:
         warnings.showwarning = shown
+        if threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGTERM, terminate)
+
+
+def _interrupt(signum, frame):
+    """SIGTERM as KeyboardInterrupt, named, so that the same ``finally`` clauses run."""
+    raise KeyboardInterrupt(signal.Signals(signum).name)
 
 
 if __name__ == '__main__':

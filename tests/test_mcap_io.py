@@ -413,7 +413,10 @@ def test_rosbag2_metadata_record(sample_file, tmp_path):
         assert info['message_count'] == N
         assert tm['type'] == TOPICS[name] and tm['serialization_format'] == 'cdr'
         assert tm['type_description_hash'].startswith('RIHS01_')
-        assert set(yaml.safe_load(tm['offered_qos_profiles'])[0]) == QOS_KEYS
+        # Version 9: a sequence of profiles, not the channel metadata's YAML string
+        # (rosbag2_storage's yaml.hpp decodes it as std::vector<rclcpp::QoS>).
+        assert isinstance(tm['offered_qos_profiles'], list)
+        assert set(tm['offered_qos_profiles'][0]) == QOS_KEYS
     # The same YAML as a bag's metadata.yaml must satisfy rosbags' strict v9 parser.
     from rosbags.rosbag2 import Reader
     bag = tmp_path / 'bag'

@@ -435,6 +435,48 @@ def _imu_count(path):
             return 0
 
 
+def test_a_signal_stops_memsgyro_simulate_with_its_file_finished(tmp_path):
+    """`memsgyro simulate --out RUN.mcap` under SIGTERM (a timeout, a scheduler) or SIGINT:
+    exit status 128 + the signal, and a finished file that other readers open (mcap's
+    summary, rosbags' reader). SIGTERM killed it unfinished before, which rosbags and
+    mcap's indexed reader refuse."""
+    exe = shutil.which('memsgyro', path=venv_scripts_dir())
+    assert exe, 'memsgyro console script missing; run make setup'
+    runs = {sig: tmp_path / f'{sig.name}.mcap' for sig in (signal.SIGTERM, signal.SIGINT)}
+    procs = {}
+    for sig, path in runs.items():
+        with open(path.with_suffix('.log'), 'wb') as log:
+            procs[sig] = subprocess.Popen(
+                [exe, 'simulate', '--duration', '600', '--out', str(path)], stdout=log,
+                stderr=subprocess.STDOUT, env=dict(os.environ))
+    try:
+        end = time.monotonic() + 180
+        waiting = set(runs)
+        while waiting and time.monotonic() < end:
+            for sig in list(waiting):
+                assert procs[sig].poll() is None, _log(runs[sig])
+                if _imu_count(runs[sig]) > 0:
+                    procs[sig].send_signal(sig)
+                    waiting.discard(sig)
+            time.sleep(0.2)
+        assert not waiting, f'no data recorded within 180 s for {waiting}'
+        codes = {sig: p.wait(timeout=60) for sig, p in procs.items()}
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.kill()
+    from rosbags.highlevel import AnyReader
+    for sig, path in runs.items():
+        assert codes[sig] == 128 + sig, (sig, _log(path))
+        assert f'stopped by {sig.name}' in _log(path) and 'finished' in _log(path)
+        with open(path, 'rb') as f:
+            summary = make_reader(f).get_summary()
+        assert summary is not None and summary.statistics.message_count > 0, sig.name
+        with AnyReader([path]) as reader:
+            imu = [c for c in reader.connections if c.topic == '/imu/data_raw']
+            assert sum(1 for _ in reader.messages(connections=imu)) > 0, sig.name
+
+
 def test_a_set_point_changed_by_parameter_is_recorded_as_its_command(tmp_path):
     """drive_voltage set at run time is written as the drive/voltage message it equals, at
     the sim stamp it took effect, so that replaying the file's commands reproduces it."""

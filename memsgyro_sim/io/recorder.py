@@ -563,7 +563,9 @@ class McapRecorder:
                         'name': t.topic,
                         'type': t.type_name,
                         'serialization_format': 'cdr',
-                        'offered_qos_profiles': t.qos_yaml,
+                        # Version 9 holds the profiles as a YAML sequence (rosbag2_storage
+                        # yaml.hpp); the channel metadata keeps them as a string.
+                        'offered_qos_profiles': yaml.safe_load(t.qos_yaml) or [],
                         'type_description_hash': t.type_hash,
                     },
                     'message_count': t.count,

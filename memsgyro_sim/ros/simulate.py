@@ -116,6 +116,10 @@ def simulate_mcap(args) -> int:
             k = j
             if k % per_diagnostics == 0 or k == n:
                 run.diagnostics(run.health('memsgyro_simulate', args.device, 'fast'))
+    except KeyboardInterrupt:
+        run.close()
+        print(f'{out}: the run up to t = {sim.t:.6g} s, finished', file=sys.stderr)
+        raise
     finally:
         run.close()
     stats = recording.stats
