@@ -19,6 +19,7 @@ line to stderr and exits with status 2; a run that ends in pull-in exits with st
                      [--plot DIR] [--kalibr IMU.yaml] [--json]
     memsgyro sweep [--device D] --param KEY=RANGE ... [--samples N] [--metric NAME ...]
                    [--workers N | --scheduler ADDRESS] --out DIR.parquet [--plot FILE.png] [--json]
+    memsgyro recover CUT.mcap OUT.mcap [--force] [--json]
     memsgyro device-format
 
 The physics modules are imported inside the subcommands so that `memsgyro --help` does not
@@ -472,6 +473,26 @@ def cmd_device_format(args) -> int:
     return 0
 
 
+def cmd_recover(args) -> int:
+    from memsgyro_sim.io.recover import recover
+    if Path(args.output).exists() and not args.force:
+        raise UsageError(f'{args.output} exists; --force replaces it')
+    got = recover(args.input, args.output, overwrite=args.force)
+    end = None if got.last_log_time_ns is None else got.last_log_time_ns * 1e-9
+    result = {'input': args.input, 'output': args.output, 'cut': got.cut,
+              'messages': got.messages, 'topics': got.topics, 'last_log_time_s': end,
+              'skipped_topics': got.skipped_topics}
+    if args.json:
+        print_json(result)
+        return 0
+    print(f'{args.input}: ' + (f'cut ({got.cut})' if got.cut else 'a finished file'))
+    print(f'{args.output}: {got.messages} messages on {got.topics} topics'
+          + ('' if end is None else f', the last at log time {end:.9f} s'))
+    for topic in got.skipped_topics:
+        print(f'not written: {topic} (no cdr schema)')
+    return 0
+
+
 # --- parser and entry point ------------------------------------------------------------------
 
 def build_parser() -> argparse.ArgumentParser:
@@ -567,6 +588,12 @@ def build_parser() -> argparse.ArgumentParser:
     ros_cli.add_replay_arguments(add('replay', ros_cli.run_replay, 'publish a recorded run onto '
                                      'the ROS graph with its timing', device_default=None,
                                      json_flag=False))
+
+    s = add('recover', cmd_recover, 'rewrite a cut MCAP file (a killed writer, a full disk) '
+            'as a finished one that every reader opens', device_default=None)
+    s.add_argument('input', help='the cut .mcap file')
+    s.add_argument('output', help='the .mcap file to write')
+    s.add_argument('--force', action='store_true', help='replace an existing output file')
 
     add('device-format', cmd_device_format, 'print the device file format (Markdown)',
         device_default=None, json_flag=False)

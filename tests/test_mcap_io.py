@@ -29,6 +29,7 @@ from sensor_msgs.msg import Imu, JointState
 import yaml
 
 import memsgyro_sim
+from memsgyro_sim.cli import main as memsgyro
 from memsgyro_sim.io import message_definitions as md
 from memsgyro_sim.io.qos import (
     offered_qos_profiles_yaml, offered_qos_profiles_yaml_from_profile)
@@ -563,6 +564,49 @@ def test_truncated_copies_read_up_to_last_complete_chunk(tmp_path):
             with pytest.warns(TruncatedMcapWarning, match='truncated'):
                 topics = list_topics(cut)
             assert topics == {'/imu/data_raw': 'sensor_msgs/msg/Imu'}
+
+
+def test_a_cut_file_is_recovered_into_one_that_every_reader_opens(tmp_path):
+    """`memsgyro recover` of a copy cut inside its fourth chunk: the messages of the three
+    complete chunks, bytes and times unchanged, with their QoS and metadata, in a finished
+    file that mcap's indexed reader, rosbags and our reader take without a warning; the
+    rosbag2 record counts what is there."""
+    path = tmp_path / 'chunks.mcap'
+    rec = McapRecorder(path, chunk_size=4096, flush_interval_s=None)
+    rec.add_topic('/imu/data_raw', 'sensor_msgs/msg/Imu',
+                  offered_qos_profiles_yaml(reliability='best_effort'))
+    rec.add_metadata('memsgyro_sim', {'seed': '42'})
+    for i in range(200):
+        rec.write('/imu/data_raw', make_messages(i)[1]['/imu/data_raw'], T0 + i * DT)
+    rec.close()
+    with open(path, 'rb') as f:
+        reader = make_reader(f)
+        chunks = reader.get_summary().chunk_indexes
+        original = [(m.data, m.log_time, m.publish_time) for _, _, m in reader.iter_messages()]
+    cut = tmp_path / 'cut.mcap'
+    cut.write_bytes(path.read_bytes()[:chunks[3].chunk_start_offset + chunks[3].chunk_length // 2])
+    kept = [m for m in original if m[1] <= chunks[2].message_end_time]
+    out = tmp_path / 'recovered.mcap'
+    assert memsgyro(['recover', str(cut), str(out), '--json']) == 0
+    assert memsgyro(['recover', str(cut), str(out)]) == 2          # exists: --force replaces
+    with open(out, 'rb') as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary.statistics.message_count == len(kept) > 0
+        got = [(m.data, m.log_time, m.publish_time) for _, _, m in reader.iter_messages()]
+        (channel,) = summary.channels.values()
+    assert got == kept
+    assert 'best_effort' in channel.metadata['offered_qos_profiles']
+    with warnings.catch_warnings():
+        warnings.simplefilter('error', TruncatedMcapWarning)
+        meta = read_metadata(out)
+        assert len(list(read_messages(out))) == len(kept)
+    assert meta['memsgyro_sim'] == {'seed': '42'}
+    bag = yaml.safe_load(meta['rosbag2']['serialized_metadata'])
+    assert bag['message_count'] == len(kept)
+    from rosbags.highlevel import AnyReader
+    with AnyReader([out]) as reader:
+        assert sum(1 for _ in reader.messages()) == len(kept)
 
 
 def test_background_flush_without_further_writes(tmp_path):

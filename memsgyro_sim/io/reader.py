@@ -35,8 +35,10 @@ __all__ = [
     'mcap_files',
     'message_class',
     'offered_qos',
+    'open_summary',
     'read_messages',
     'read_metadata',
+    'scan_records',
 ]
 
 PathLike = Union[str, os.PathLike]
@@ -115,7 +117,7 @@ def _reason(exc: BaseException) -> str:
     return f'{type(exc).__name__}: {text}' if text else type(exc).__name__
 
 
-def _summary(stream: io.BufferedReader) -> Tuple[Optional[SeekingReader], Any, Optional[str]]:
+def open_summary(stream: io.BufferedReader) -> Tuple[Optional[SeekingReader], Any, Optional[str]]:
     """(reader, summary, None) for a finished file; (None, None, reason) otherwise.
 
     ``summary`` is None for a finished file that has no summary section.
@@ -142,7 +144,7 @@ def _check_magic(stream: io.BufferedReader, path: Path) -> bool:
     raise ValueError(f'{path} is not an MCAP file (bad magic {head!r})')
 
 
-def _scan(stream: io.BufferedReader, path: Path, chunks: bool = True) -> Iterator[Any]:
+def scan_records(stream: io.BufferedReader, path: Path, chunks: bool = True) -> Iterator[Any]:
     """Yield Schema, Channel, Message and Metadata records in file order, up to any damage.
 
     Emits ``TruncatedMcapWarning`` if the file does not end with a footer.  With
@@ -218,7 +220,7 @@ def _deserialize(data: bytes, cls: Any) -> Any:
 def _read_file(path: Path, topics: Optional[Set[str]]) -> Iterator[Tuple[str, str, int, Any]]:
     decoder = _Decoder(path)
     with open(path, 'rb') as stream:
-        reader, summary, reason = _summary(stream)
+        reader, summary, reason = open_summary(stream)
         if reader is not None and summary is not None and summary.chunk_indexes:
             for schema, channel, message in reader.iter_messages(
                     topics=sorted(topics) if topics is not None else None,
@@ -228,10 +230,10 @@ def _read_file(path: Path, topics: Optional[Set[str]]) -> Iterator[Tuple[str, st
                     yield (channel.topic, decoded[0], message.log_time,
                            _deserialize(message.data, decoded[1]))
             return
-        # No valid end (recover what is there; _scan warns), or no usable summary.
+        # No valid end (recover what is there; scan_records warns), or no usable summary.
         schemas: Dict[int, Schema] = {}
         channels: Dict[int, Channel] = {}
-        for record in _scan(stream, path):
+        for record in scan_records(stream, path):
             if isinstance(record, Schema):
                 schemas[record.id] = record
             elif isinstance(record, Channel):
@@ -270,11 +272,11 @@ def read_metadata(path: PathLike) -> Dict[str, Dict[str, str]]:
     result: Dict[str, Dict[str, str]] = {}
     for file in mcap_files(path):
         with open(file, 'rb') as stream:
-            reader, summary, _ = _summary(stream)
+            reader, summary, _ = open_summary(stream)
             if reader is not None and summary is not None:
                 records: Iterable[Metadata] = reader.iter_metadata()
             else:
-                records = (r for r in _scan(stream, file, chunks=False)
+                records = (r for r in scan_records(stream, file, chunks=False)
                            if isinstance(r, Metadata))
             for record in records:
                 result.setdefault(record.name, {}).update(record.metadata)
@@ -285,14 +287,14 @@ def _channels(path: PathLike) -> Iterator[Tuple[Channel, Optional[Schema]]]:
     """Every channel of the files ``path`` stands for, with its schema (None if unknown)."""
     for file in mcap_files(path):
         with open(file, 'rb') as stream:
-            reader, summary, _ = _summary(stream)
+            reader, summary, _ = open_summary(stream)
             if reader is not None and summary is not None and summary.channels:
                 schemas = summary.schemas
                 channels = list(summary.channels.values())
             else:
                 schemas = {}
                 channels = []
-                for record in _scan(stream, file):
+                for record in scan_records(stream, file):
                     if isinstance(record, Schema):
                         schemas[record.id] = record
                     elif isinstance(record, Channel):

@@ -1,0 +1,88 @@
+"""Rewrite a cut MCAP file (a killed writer, a full disk, a copy cut short) as a finished one.
+
+``memsgyro_sim.io.reader`` reads such a file up to its last complete chunk, but rosbags,
+mcap's indexed reader and ``ros2 bag`` need the summary that the cut took. ``recover`` reads
+the schemas, channels, messages and metadata records in file order, as the reader does
+(``reader.scan_records``), and writes them again with ``McapRecorder``, which adds a summary
+(statistics, indexes) and a fresh ``rosbag2`` record counting what was recovered. Messages
+keep their bytes, log and publish times and their channels' QoS; the schemas are rosbag2's
+text of the installed message definitions, as every file the recorder writes has them.
+"""
+
+from dataclasses import dataclass
+import os
+from pathlib import Path
+from typing import Dict, Optional, Union
+import warnings
+
+from mcap.records import Channel, Message, Metadata, Schema
+
+from memsgyro_sim.io.reader import open_summary, scan_records, TruncatedMcapWarning
+from memsgyro_sim.io.recorder import McapRecorder
+
+__all__ = ['Recovered', 'recover']
+
+BAG_METADATA_NAME = 'rosbag2'   # written anew by the recorder on close
+
+
+@dataclass
+class Recovered:
+    """What ``recover`` wrote."""
+
+    messages: int
+    topics: int
+    last_log_time_ns: Optional[int]
+    cut: Optional[str]          # why the input ended early (None: it was a finished file)
+    skipped_topics: list        # channels without a cdr schema, not written
+
+
+def recover(src: Union[str, os.PathLike], dst: Union[str, os.PathLike],
+            overwrite: bool = False) -> Recovered:
+    """Write ``dst`` with every message of ``src`` up to its last complete chunk.
+
+    Raises ``OSError`` if ``dst`` cannot be created (an existing file without
+    ``overwrite``, or ``src`` itself), ``ValueError`` if ``src`` is not an MCAP file.
+    """
+    src, dst = Path(src), Path(dst)
+    if dst.exists() and src.resolve() == dst.resolve():
+        raise OSError(f'{dst}: the output must not be the input')
+    with open(src, 'rb') as stream:
+        reader, _, reason = open_summary(stream)
+        stream.seek(0)
+        cut = None if reader is not None else reason
+        out = McapRecorder(dst, strict=True, overwrite=overwrite, flush_interval_s=None)
+        schemas: Dict[int, Schema] = {}
+        channels: Dict[int, Optional[str]] = {}      # id -> topic, None if not written
+        skipped, last = [], None
+        messages = 0
+        with warnings.catch_warnings():
+            warnings.simplefilter('ignore', TruncatedMcapWarning)   # `cut` says it
+            for record in scan_records(stream, src):
+                if isinstance(record, Schema):
+                    schemas[record.id] = record
+                elif isinstance(record, Channel):
+                    channels[record.id] = _add_channel(out, record, schemas, skipped)
+                elif isinstance(record, Message):
+                    topic = channels.get(record.channel_id)
+                    if topic is not None:
+                        out.write(topic, record.data, record.log_time, record.publish_time)
+                        messages += 1
+                        last = record.log_time if last is None else max(last, record.log_time)
+                elif isinstance(record, Metadata) and record.name != BAG_METADATA_NAME:
+                    out.add_metadata(record.name, dict(record.metadata))
+        out.close()
+    if out.error:
+        raise OSError(f'{dst}: {out.error}')
+    return Recovered(messages, sum(t is not None for t in channels.values()), last, cut,
+                     skipped)
+
+
+def _add_channel(out: McapRecorder, channel: Channel, schemas: Dict[int, Schema],
+                 skipped: list) -> Optional[str]:
+    """Register ``channel`` on ``out`` with its QoS; its topic, or None (not cdr, no schema)."""
+    schema = schemas.get(channel.schema_id)
+    if channel.message_encoding != 'cdr' or schema is None or not schema.name:
+        skipped.append(channel.topic)
+        return None
+    out.add_topic(channel.topic, schema.name, channel.metadata.get('offered_qos_profiles'))
+    return channel.topic
