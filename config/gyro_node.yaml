@@ -28,4 +28,4 @@
     lag_warn: 0.1               # s: realtime lag behind the wall clock that warns
     diagnostics_period: 1.0     # RO, s of wall time between /diagnostics
     record: ''                  # RO, MCAP file to record the run to; '' = off
-    record_overwrite: false     # RO, replace an existing file (else: recorder error in /diagnostics)
+    record_overwrite: false     # RO, replace an existing file (else: the node does not start)

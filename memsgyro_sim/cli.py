@@ -436,11 +436,11 @@ def cmd_analyze(args) -> int:
             kalibr = result.kalibr_yaml()
         except ValueError as e:           # a term the record does not identify
             kalibr_error = f'{e}; {kalibr_out} not written'
-    if plot_dir is not None:
-        result.plot(plot_dir)
+    plots = [] if plot_dir is None else [str(plot_dir / f'{name}.png')
+                                         for name in result.plot(plot_dir)]
     for text in issues:
         print(f'memsgyro analyze: warning: {text}', file=sys.stderr)
-    report = {**result.to_dict(), 'warnings': issues}
+    report = {**result.to_dict(), 'warnings': issues, 'plots': plots}
     if args.json:
         print_json(report)
     else:
@@ -449,6 +449,8 @@ def cmd_analyze(args) -> int:
                     f'{report["axis"]} (truth: {report["truth_topic"] or "none"})')
         for note in report['notes']:
             print(f'note: {note}')
+        if plots:
+            print('plots: ' + ', '.join(plots))
     if kalibr_error is not None:
         print(f'memsgyro analyze: error: {kalibr_error}', file=sys.stderr)
         return 2

@@ -10,6 +10,7 @@ node built from the parameters stored in the file, which must reproduce every ou
 message byte for byte.  Signals go to real gyro_node processes.
 """
 
+import errno
 import json
 import math
 import os
@@ -39,6 +40,7 @@ from memsgyro_sim.io.reader import (
     list_topics, offered_qos, read_messages, read_metadata, TruncatedMcapWarning)
 from memsgyro_sim.model.device import device_yaml_text
 from memsgyro_sim.ros.gyro_node import GyroNode
+from memsgyro_sim.ros.parameters import ParameterError
 from memsgyro_sim.ros.replay import Replayer, replay_qos
 
 T0 = 5_000_000_000
@@ -367,39 +369,87 @@ def test_simulate_writes_the_node_topics_and_replays_into_the_node(tmp_path, cap
     ('{tmp}/no/such/dir/run.mcap', False, 'No such file'),
     ('/dev/full', True, 'No space left'),
 ])
-def test_recorder_failure_is_diagnosed_and_publishing_continues(tmp_path, record, overwrite,
-                                                                text):
+def test_a_record_file_that_cannot_be_created_stops_the_node(tmp_path, record, overwrite,
+                                                              text):
+    with ros_context() as ctx:
+        with pytest.raises(ParameterError, match=rf"^parameter 'record' .*{text}"):
+            GyroNode(context=ctx, parameter_overrides=[
+                Parameter('time_mode', value='external'),
+                Parameter('record', value=record.format(tmp=tmp_path)),
+                Parameter('record_overwrite', value=overwrite)])
+
+
+def test_a_disk_full_while_recording_is_diagnosed_and_publishing_continues(tmp_path):
     with ros_context() as ctx:
         node = GyroNode(context=ctx, parameter_overrides=[
             Parameter('time_mode', value='external'),
-            Parameter('record', value=record.format(tmp=tmp_path)),
-            Parameter('record_overwrite', value=overwrite)])
+            Parameter('record', value=str(tmp_path / 'run.mcap'))])
         probe = Probe(ctx, node)
         probe.subscribe('imu/data_raw', Imu)
         probe.clock(T0)
         probe.clock(T0 + 5 * MS)
         assert len(probe.wait_for('imu/data_raw', 5)) == 5
+        writer = node.run.recording._recorder._writer
+
+        def full(*args, **kwargs):
+            raise OSError(errno.ENOSPC, 'No space left on device')
+        writer.add_message = writer.add_metadata = full
+        node.run.recording._recorder.flush()
+        probe.clock(T0 + 10 * MS)
+        assert len(probe.wait_for('imu/data_raw', 10)) == 10
         arr = node.publish_diagnostics()
         (rec,) = [s for s in arr.status if s.name.endswith(': recorder')]
-        assert rec.level == DiagnosticStatus.ERROR and text in rec.message, rec.message
+        assert rec.level == DiagnosticStatus.ERROR and 'No space left' in rec.message, (
+            rec.message)
         probe.close()
         node.close()
         node.destroy_node()
 
 
-def test_a_run_whose_recording_failed_exits_1_and_leaves_the_old_file(tmp_path, capsys):
-    """A second run onto an existing file (record_overwrite false) publishes but cannot
-    record: exit status 1, so that a script does not analyse the old file as this run's."""
+def test_a_record_file_that_cannot_be_opened_is_refused_at_start_up(tmp_path, capsys):
+    """A second run onto an existing file (record_overwrite false), or into a missing
+    directory, does not start: status 2 and the reason, with the parameter that replaces an
+    existing file, where it ran unrecorded before (status 1 only at its end). The old file
+    is left as it was."""
     from memsgyro_sim.ros import gyro_node
     path = tmp_path / 'kept.mcap'
     path.write_bytes(b'an older run')
     argv = ['--ros-args', '-p', 'time_mode:=fast', '-p', 'duration:=0.01', '-p',
             f'record:={path}']
-    assert gyro_node.main(argv) == 1
-    assert 'recording failed' in capsys.readouterr().err
+    assert gyro_node.main(argv) == 2
+    err = capsys.readouterr().err
+    assert f"gyro_node: error: parameter 'record' ('{path}')" in err
+    assert 'record_overwrite:=true replaces it' in err
     assert path.read_bytes() == b'an older run'
-    path.unlink()
-    assert gyro_node.main(argv) == 0 and path.stat().st_size > 1000
+    missing = tmp_path / 'no_such_dir' / 'run.mcap'
+    assert gyro_node.main(argv[:-1] + [f'record:={missing}']) == 2
+    assert 'No such file or directory' in capsys.readouterr().err
+    assert gyro_node.main(argv + ['-p', 'record_overwrite:=true']) == 0
+    assert path.stat().st_size > 1000
+
+
+@pytest.mark.parametrize('node', ['gyro_node', 'rate_table'])
+def test_help_and_arguments_that_are_not_ros_arguments(node, capsys):
+    """--help prints the parameters and exits 0 without starting the node (it started it,
+    compiling the kernels, before); any other argument outside --ros-args is an error."""
+    import importlib
+    main = importlib.import_module(f'memsgyro_sim.ros.{node}').main
+    specs = importlib.import_module(f'memsgyro_sim.ros.{node}').SPECS
+    assert main(['--help']) == 0
+    out = capsys.readouterr().out
+    assert out.startswith(f'usage: {node} [--ros-args')
+    assert all(f'  {spec.name} (default ' in out for spec in specs)
+    assert main(['--bogus-flag', '--ros-args', '-p', 'duration:=0.01']) == 2
+    assert f'{node}: error: unrecognized arguments: --bogus-flag' in capsys.readouterr().err
+
+
+def test_a_misspelt_parameter_is_reported_as_ignored(tmp_path, capfd):
+    from memsgyro_sim.ros import gyro_node
+    assert gyro_node.main(['--ros-args', '-p', 'time_mode:=fast', '-p', 'duration:=0.01',
+                           '-p', 'comand_timeout:=2.0', '-p', 'use_sim_time:=false']) == 0
+    err = capfd.readouterr().err
+    assert "ignored: 'comand_timeout' is not a parameter of this node" in err
+    assert 'use_sim_time' not in err.split('ignored:')[1].split('its parameters')[0]
 
 
 def test_a_list_rcl_cannot_parse_is_one_line_and_status_2(capsys):

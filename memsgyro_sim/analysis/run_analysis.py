@@ -198,6 +198,14 @@ class RunAnalysis:
                        "gyro's (an open-loop drive never reports one)")
         if self.prediction_reason:
             out.append(f'physics prediction: {self.prediction_reason}')
+        predicted = (self.prediction or {}).get('arw_deg_rth')
+        if predicted and t.arw_deg_rth is not None and t.arw_low_rad_s_rthz is not None:
+            r = t.arw_deg_rth / predicted
+            lo, hi = (r * x / t.arw_rad_s_rthz for x in (t.arw_low_rad_s_rthz,
+                                                          t.arw_high_rad_s_rthz))
+            out.append(f'ARW against physics: measured / predicted = {r:.3f}, the 68 % CI of '
+                       f'the measurement {lo:.3f} .. {hi:.3f} (a record misses the prediction '
+                       'by more than its 68 % CI about 1 time in 3)')
         return out
 
     def table(self) -> Tuple[Tuple[str, ...], List[Tuple[str, ...]]]:

@@ -6,20 +6,23 @@ In Jazzy both SIGINT and SIGTERM make rclpy raise ``ExternalShutdownException`` 
 error a callback raises because the context shut down under it is part of that ending.
 A ``ParameterError`` while building the node, or a ``--ros-args`` rule rcl cannot parse,
 is one line on stderr and exit status 2; a signal while building it ends the run there
-(exit status 0), the node having finished whatever it had opened.
+(exit status 0), the node having finished whatever it had opened. ``-h`` / ``--help``
+before ``--ros-args`` prints the node's parameters (``help_text``) and exits 0; any other
+argument outside ``--ros-args`` is an error (status 2): a node takes parameters only.
 """
 
 import sys
-from typing import Callable, List, Optional
+from typing import Callable, List, Optional, Sequence
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
+from rclpy.utilities import remove_ros_args
 
-from memsgyro_sim.ros.parameters import ParameterError
+from memsgyro_sim.ros.parameters import ParameterError, ParameterSpec
 
-__all__ = ['run_node', 'spin_until_done']
+__all__ = ['help_text', 'run_node', 'spin_until_done']
 
 
 def spin_until_done(node: Node) -> None:
@@ -28,10 +31,41 @@ def spin_until_done(node: Node) -> None:
         rclpy.spin_once(node, timeout_sec=0.1)
 
 
+def help_text(name: str, doc: str, specs: Sequence[ParameterSpec]) -> str:
+    """Usage, the first paragraph of the node's docstring and its parameters."""
+    lines = [f'usage: {name} [--ros-args -p NAME:=VALUE ... | --params-file FILE.yaml]', '',
+             ' '.join(doc.strip().split('\n\n')[0].replace('``', '').split()), '',
+             'parameters:']
+    for spec in specs:
+        lines.append(f'  {spec.name} (default {spec.default!r}'
+                     + (', read-only' if spec.read_only else '') + f'): {spec.description}')
+        lines.append(f'      {spec.allowed()}')
+    lines += ['', 'bundled parameter files: $(ros2 pkg prefix --share memsgyro_sim)/config/',
+              'docs/ros-interface.md: topics, QoS, time modes, recording']
+    return '\n'.join(lines)
+
+
 def run_node(name: str, make_node: Callable[[], Node], run: Callable[[Node], Optional[int]],
-             args: Optional[List[str]] = None) -> int:
+             args: Optional[List[str]] = None, usage: str = '') -> int:
     """``rclpy.init(args)``, ``node = make_node()``, ``run(node)``; return the exit status:
-    what ``run`` returned (None: 0), 0 after a signal, 2 for arguments rcl cannot parse."""
+    what ``run`` returned (None: 0), 0 after a signal or ``--help`` (printing ``usage``), 2
+    for arguments rcl cannot parse or that are not ROS arguments. Without ``usage`` (a
+    command that parsed its own arguments, ``memsgyro replay``) the arguments outside
+    ``--ros-args`` are not looked at."""
+    own = []
+    if usage:
+        try:
+            own = remove_ros_args(sys.argv[1:] if args is None else list(args))
+        except _rclpy.RCLError:
+            pass                # a rule rcl cannot parse: rclpy.init below reports it
+    if '-h' in own or '--help' in own:
+        print(usage)
+        return 0
+    if own:
+        print(f'{name}: error: unrecognized arguments: {" ".join(own)} (a node takes '
+              f'parameters: {name} --ros-args -p NAME:=VALUE; {name} --help lists them)',
+              file=sys.stderr, flush=True)
+        return 2
     try:
         rclpy.init(args=args)
     except _rclpy.RCLError as exc:

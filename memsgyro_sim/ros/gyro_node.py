@@ -19,6 +19,7 @@ in docs/ros-interface.md.  In short:
 """
 
 import math
+from pathlib import Path
 import sys
 import threading
 import time
@@ -33,7 +34,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64
 
 from memsgyro_sim.ros.commands import ON_TIMEOUT
-from memsgyro_sim.ros.entry import run_node, spin_until_done
+from memsgyro_sim.ros.entry import help_text, run_node, spin_until_done
 from memsgyro_sim.ros.messages import (
     clock_message, CLOCK_QOS, CLOCK_SUB_QOS, COMMAND_QOS, COMMAND_TOPICS, DIAGNOSTICS_QOS,
     DIAGNOSTICS_TOPIC, ns_from_time, OUTPUT_QOS, OUTPUT_TOPICS)
@@ -211,6 +212,13 @@ class GyroNode(Node):
             device_name=p['device'], device_yaml=device_yaml_text(p['device']),
             seed=p['seed'], parameters=parameter_values(self, SPECS), start_time_ns=None,
             overwrite=p['record_overwrite'])
+        if recording.error:
+            # Not a run that goes on unrecorded: the file asked for cannot be written at all.
+            recording.close()
+            hint = (' (record_overwrite:=true replaces it)'
+                    if Path(p['record']).exists() and not p['record_overwrite'] else '')
+            raise ParameterError(f"parameter 'record' ({p['record']!r}): {recording.error}"
+                                 f'{hint}')
         return recording
 
     def _log_recorder_error(self) -> None:
@@ -424,4 +432,4 @@ def _run(node: GyroNode) -> int:
 
 def main(args=None) -> int:
     """Entry point of ``ros2 run memsgyro_sim gyro_node``."""
-    return run_node('gyro_node', GyroNode, _run, args)
+    return run_node('gyro_node', GyroNode, _run, args, help_text('gyro_node', __doc__, SPECS))

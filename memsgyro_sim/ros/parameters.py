@@ -25,6 +25,11 @@ __all__ = ['ParameterError', 'ParameterSpec', 'check_values', 'declare_parameter
            'parameter_values', 'parameters_yaml']
 
 
+# Parameters every node may be given that no node declares up front (rclpy's per-topic QoS
+# overrides); use_sim_time and the like are declared by rclpy itself.
+STANDARD_PREFIXES = ('qos_overrides.',)
+
+
 class ParameterError(ValueError):
     """A parameter value that the node cannot start with (named, with its allowed values)."""
 
@@ -116,6 +121,8 @@ def declare_parameters(node: Node, specs: Sequence[ParameterSpec]) -> Dict[str, 
     Raises ``ParameterError`` naming the first bad parameter and its allowed values when a
     value given with ``-p`` or ``--params-file`` has the wrong type (e.g. ``1000`` for a
     double), is out of range or is refused by a set-parameters callback already registered.
+    A value given for a name the node does not have is logged as ignored (a warning, not an
+    error: a params file's ``/**`` section may serve several nodes).
     """
     # rclpy keeps the -p / --params-file values here and has no public accessor; they are
     # only read to say what was given.
@@ -142,6 +149,14 @@ def declare_parameters(node: Node, specs: Sequence[ParameterSpec]) -> Dict[str, 
             raise ParameterError(f'parameter {spec.name!r} must be {spec.allowed()}; got '
                                  f'{got}') from None
         values[spec.name] = param.value
+    unknown = sorted(k for k in overrides if not node.has_parameter(k)
+                     and not k.startswith(STANDARD_PREFIXES))
+    if unknown:
+        node.get_logger().warning(
+            f'ignored: {", ".join(map(repr, unknown))} '
+            f'{"is not a parameter" if len(unknown) == 1 else "are not parameters"} of this '
+            f'node (a misspelt name keeps its default); its parameters: '
+            + ', '.join(spec.name for spec in specs))
     return values
 
 

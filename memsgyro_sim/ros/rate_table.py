@@ -23,7 +23,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
 
-from memsgyro_sim.ros.entry import run_node, spin_until_done
+from memsgyro_sim.ros.entry import help_text, run_node, spin_until_done
 from memsgyro_sim.ros.messages import CLOCK_SUB_QOS, COMMAND_QOS, ns_from_time, vector3_stamped
 from memsgyro_sim.ros.parameters import (
     check_values, declare_parameters, parameter_values, ParameterError, ParameterSpec)
@@ -131,4 +131,5 @@ class RateTable(Node):
 
 def main(args=None) -> int:
     """Entry point of ``ros2 run memsgyro_sim rate_table``."""
-    return run_node('rate_table', RateTable, spin_until_done, args)
+    return run_node('rate_table', RateTable, spin_until_done, args,
+                    help_text('rate_table', __doc__, SPECS))
