@@ -23,11 +23,15 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <exec_depend>python3-pydantic</exec_depend>
+  <exec_depend>python3-pandas</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+  <!-- Ubuntu 24.04's python3-pydantic is 1.10: pip install 'pydantic>=2' (README, "ROS 2"). -->
+  <exec_depend version_gte="2.0">python3-pydantic</exec_depend>
   <!--
-    Runtime dependencies with no rosdep key checked; install them with pip
-    (they are in setup.py install_requires):
-    mcap, mcap-ros2-support, rosbags, allantools, dask, zstandard, numba, llvmlite.
+    Runtime dependencies without a rosdep key for Ubuntu 24.04; install them with pip
+    (they are in setup.py install_requires; README, "ROS 2"):
+    numba, llvmlite, mcap, mcap-ros2-support, rosbags, allantools, dask[distributed],
+    zstandard, lz4, pyarrow.
   -->
 
   <test_depend>python3-pytest</test_depend>

@@ -1,6 +1,7 @@
 """Tests of the ROS 2 packaging: package.xml, colcon install, ros2 run lookup, pip layout."""
 
 import os
+import re
 from pathlib import Path
 import subprocess
 import sys
@@ -48,6 +49,31 @@ def test_package_xml_parses_as_format3_ament_python():
             'rosgraph_msgs', 'rcl_interfaces', 'builtin_interfaces', 'python3-numpy',
             'python3-scipy', 'python3-yaml', 'python3-matplotlib'} <= exec_deps
     assert 'python3-pytest' in {d.name for d in pkg.test_depends}
+
+
+def test_every_requirement_is_declared_or_listed_for_pip():
+    """Each install_requires entry is an exec_depend (rosdep installs it) or in the
+    package.xml comment and the README's pip line (the apt-Jazzy path installs it with pip)."""
+    from catkin_pkg.package import parse_package
+
+    setup = (REPO_ROOT / 'setup.py').read_text()
+    block = setup.split('install_requires=[')[1].split('\n    ],')[0]
+    required = {re.split(r'[<>=\[]', r)[0].lower() for r in re.findall(r"'([^']+)'", block)}
+    required -= {'setuptools'}
+    pkg = parse_package(str(REPO_ROOT / 'package.xml'))
+    rosdep = {d.name.removeprefix('python3-') for d in pkg.exec_depends}
+    rosdep = {'pyyaml' if name == 'yaml' else name for name in rosdep}
+    text = (REPO_ROOT / 'package.xml').read_text()
+    comment = text.split('install them with pip')[1].split('-->')[0]
+    listed = {re.split(r'[<>=\[]', w)[0] for w in re.findall(r'[a-z][a-z0-9_\-\[\]]+', comment)}
+    readme = (REPO_ROOT / 'README.md').read_text()
+    pip_line = readme.split("pip install 'pydantic>=2'")[1].split('python -m colcon')[0]
+    in_readme = {re.split(r'[<>=\[]', w.strip("'"))[0]
+                 for w in pip_line.replace('\\', ' ').split()} | {'pydantic'}  # split off above
+    assert required <= rosdep | listed, required - rosdep - listed
+    # pydantic's key installs 1.10 on Ubuntu 24.04; llvmlite comes with numba.
+    pip = (required - rosdep) | {'pydantic'}
+    assert pip <= in_readme | {'llvmlite'}, pip - in_readme
 
 
 def test_package_xml_element_order_follows_format3_xsd():
