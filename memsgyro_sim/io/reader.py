@@ -217,18 +217,23 @@ def _deserialize(data: bytes, cls: Any) -> Any:
     return deserialize_message(data, cls)
 
 
-def _read_file(path: Path, topics: Optional[Set[str]]) -> Iterator[Tuple[str, str, int, Any]]:
+def _read_file(path: Path, topics: Optional[Set[str]], raw: bool
+               ) -> Iterator[Tuple[str, str, int, Any]]:
     decoder = _Decoder(path)
+
+    def message(data: bytes, cls: Any) -> Any:
+        return data if raw else _deserialize(data, cls)
+
     with open(path, 'rb') as stream:
         reader, summary, reason = open_summary(stream)
         if reader is not None and summary is not None and summary.chunk_indexes:
-            for schema, channel, message in reader.iter_messages(
+            for schema, channel, record in reader.iter_messages(
                     topics=sorted(topics) if topics is not None else None,
                     log_time_order=True):
                 decoded = decoder.for_channel(channel, schema)
                 if decoded is not None:
-                    yield (channel.topic, decoded[0], message.log_time,
-                           _deserialize(message.data, decoded[1]))
+                    yield (channel.topic, decoded[0], record.log_time,
+                           message(record.data, decoded[1]))
             return
         # No valid end (recover what is there; scan_records warns), or no usable summary.
         schemas: Dict[int, Schema] = {}
@@ -247,21 +252,23 @@ def _read_file(path: Path, topics: Optional[Set[str]]) -> Iterator[Tuple[str, st
                 decoded = decoder.for_channel(channel, schemas.get(channel.schema_id))
                 if decoded is not None:
                     yield (channel.topic, decoded[0], record.log_time,
-                           _deserialize(record.data, decoded[1]))
+                           message(record.data, decoded[1]))
 
 
-def read_messages(path: PathLike, topics: Union[None, str, Iterable[str]] = None
-                  ) -> Iterator[Tuple[str, str, int, Any]]:
+def read_messages(path: PathLike, topics: Union[None, str, Iterable[str]] = None,
+                  raw: bool = False) -> Iterator[Tuple[str, str, int, Any]]:
     """Yield ``(topic, type_name, log_time_ns, message)`` from an MCAP file or bag directory.
 
-    ``topics`` restricts to these topic names.  Truncated files are read up to their last
+    ``topics`` restricts to these topic names; ``raw`` yields each message's CDR bytes
+    instead of the message object (what a publisher sends as it is, without the cost of
+    deserializing).  Truncated files are read up to their last
     complete chunk with a ``TruncatedMcapWarning``.  Channels that are not CDR or have no
     schema are skipped with a ``RuntimeWarning``; a type whose Python package is not
     installed raises ``LookupError``.
     """
     wanted = _topic_set(topics)
     for file in mcap_files(path):
-        yield from _read_file(file, wanted)
+        yield from _read_file(file, wanted, raw)
 
 
 def read_metadata(path: PathLike) -> Dict[str, Dict[str, str]]:

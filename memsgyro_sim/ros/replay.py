@@ -43,7 +43,9 @@ CLOCK_TOPIC = '/clock'
 DISCOVERY_SETTLE_S = 0.2     # after the publishers matched, for the subscribers' side
 
 Event = Tuple[int, str, Any]
-"""(log time [ns], topic, message) in publishing order."""
+"""(log time [ns], topic, message) in publishing order: a recorded message as its CDR bytes,
+a /clock one as a Clock message."""
+LAG_REPORT_S = 0.05          # falling behind the log time by more than this is reported
 
 
 def _absolute(topic: str) -> str:
@@ -107,6 +109,7 @@ class Replayer:
             wanted = sorted(available)
         if clock_hz is not None and not clock_hz > 0:
             raise ValueError(f'--clock must be a rate > 0 Hz; got {clock_hz}')
+        self.max_lag_s = 0.0            # of the last play(): see there
         self.clock_period_ns = None if clock_hz is None else max(1, round(1e9 / clock_hz))
         if self.clock_period_ns is not None:
             wanted = [t for t in wanted if t != CLOCK_TOPIC]
@@ -124,8 +127,10 @@ class Replayer:
         self.end_ns = _end_time(self.path)
 
     def _messages(self) -> Iterator[Event]:
-        for topic, _, log_ns, msg in read_messages(self.path, topics=list(self.topics)):
-            yield log_ns, topic, msg
+        # The recorded CDR bytes, published as they are (rclpy's publish takes bytes).
+        for topic, _, log_ns, data in read_messages(self.path, topics=list(self.topics),
+                                                    raw=True):
+            yield log_ns, topic, data
 
     def events(self) -> Iterator[Event]:
         """The file's messages in log-time order, with the /clock events if enabled."""
@@ -182,6 +187,7 @@ class Replayer:
         """Publish the events paced by log time / ``rate``; return the number published."""
         _check_rate(rate)
         count = 0
+        self.max_lag_s = 0.0        # the most a message was published after its time
         for _ in itertools.count() if loop else range(1):
             wall0 = t0 = None
             for event in self.events():
@@ -192,6 +198,8 @@ class Replayer:
                 delay = wall0 + (event[0] - t0) * 1e-9 / rate - time.monotonic()
                 if delay > 0:
                     time.sleep(delay)
+                else:
+                    self.max_lag_s = max(self.max_lag_s, -delay)
                 self.publish(event)
                 count += 1
         return count
@@ -233,5 +241,9 @@ def replay(path: Union[str, Path], rate: float = 1.0, clock_hz: Optional[float] 
                   'playing anyway', file=sys.stderr, flush=True)
         count = players[0].play(rate, loop, ok=ok)
         print(f'memsgyro replay: {count} messages from {path}', flush=True)
+        if players[0].max_lag_s > LAG_REPORT_S:
+            print(f'memsgyro replay: up to {players[0].max_lag_s:.3g} s behind the log time '
+                  f'(this machine did not keep up with --rate {rate:g})', file=sys.stderr,
+                  flush=True)
 
     return run_node('memsgyro replay', make_node, run)
