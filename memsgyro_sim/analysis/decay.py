@@ -33,9 +33,10 @@ from typing import Optional, Union
 import numpy as np
 
 from memsgyro_sim.analysis.equilibrium import state_scales, static_equilibrium
-from memsgyro_sim.model.assembly import DOF_NAMES, DeviceModel
+from memsgyro_sim.model.assembly import DeviceModel
 from memsgyro_sim.model.device import Device, load_device
 from memsgyro_sim.model.dynamics import Dynamics
+from memsgyro_sim.model.gyro_config import DOF_NAMES
 from memsgyro_sim.sim.inputs import Inputs
 from memsgyro_sim.sim.integrator import LawsonRK4
 from memsgyro_sim.sim.waveforms import Square

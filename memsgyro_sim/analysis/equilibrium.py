@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import least_squares
 
-from memsgyro_sim.model.assembly import DOF_NAMES
 from memsgyro_sim.model.dynamics import Dynamics
+from memsgyro_sim.model.gyro_config import DOF_NAMES
 
 ZERO3 = np.zeros(3)
 

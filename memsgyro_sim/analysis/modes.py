@@ -7,8 +7,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from memsgyro_sim.analysis.equilibrium import stable_equilibrium
-from memsgyro_sim.model.assembly import DOF_NAMES
 from memsgyro_sim.model.dynamics import Dynamics, require_dynamics
+from memsgyro_sim.model.gyro_config import DOF_NAMES
 
 ZERO3 = np.zeros(3)
 

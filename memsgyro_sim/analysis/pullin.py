@@ -26,8 +26,8 @@ import numpy as np
 from scipy.optimize import least_squares, minimize_scalar
 
 from memsgyro_sim.analysis.equilibrium import NoEquilibrium, stable_equilibrium, state_scales
-from memsgyro_sim.model.assembly import DOF_NAMES
 from memsgyro_sim.model.dynamics import Dynamics, require_dynamics
+from memsgyro_sim.model.gyro_config import DOF_NAMES
 from memsgyro_sim.sim.inputs import Inputs
 from memsgyro_sim.sim.integrator import LawsonRK4, PullIn
 from memsgyro_sim.sim.waveforms import Ramp

@@ -24,8 +24,6 @@ from memsgyro_sim.model.device import AXES, FACE_GEOMETRY, Device, SqueezeFilm, 
 from memsgyro_sim.model.electrostatics import ElectrodePoints
 from memsgyro_sim.model.mass_properties import body_mass_properties
 
-DOF_NAMES = ('theta1', 'theta2', 'theta3', 'x', 'y', 'z')
-
 
 def skew(v: np.ndarray) -> np.ndarray:
     """[v]x, the cross-product matrix (the paper's tilde operator, eq. 2)."""
