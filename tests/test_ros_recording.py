@@ -40,6 +40,7 @@ from memsgyro_sim.io.reader import (
     list_topics, offered_qos, read_messages, read_metadata, TruncatedMcapWarning)
 from memsgyro_sim.model.device import device_yaml_text
 from memsgyro_sim.ros.gyro_node import GyroNode
+from memsgyro_sim.ros.messages import ns_from_time
 from memsgyro_sim.ros.parameters import ParameterError
 from memsgyro_sim.ros.replay import Replayer, replay_qos
 
@@ -60,7 +61,8 @@ TYPES = {'/imu/data_raw': 'sensor_msgs/msg/Imu', '/rate': 'geometry_msgs/msg/Vec
          '/frame/linear_acceleration': 'geometry_msgs/msg/Vector3Stamped',
          '/frame/imu': 'sensor_msgs/msg/Imu', '/drive/voltage': 'std_msgs/msg/Float64',
          '/drive/bias': 'std_msgs/msg/Float64',
-         '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray'}
+         '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
+         '/parameter_events': 'rcl_interfaces/msg/ParameterEvent'}
 QOS_KEYS = {'history', 'depth', 'reliability', 'durability', 'deadline', 'lifespan',
             'liveliness', 'liveliness_lease_duration', 'avoid_ros_namespace_conventions'}
 
@@ -135,7 +137,8 @@ def test_rosbags_decodes_every_message(recorded):
         for conn in reader.connections:
             (qos,) = conn.ext.offered_qos_profiles
             assert qos.reliability.name == 'RELIABLE' and qos.history.name == 'KEEP_LAST'
-            depth = {'/diagnostics': 1, **{t: 10 for t in COMMANDS}}.get(conn.topic, 100)
+            depth = {'/diagnostics': 1, '/parameter_events': 1000,
+                     **{t: 10 for t in COMMANDS}}.get(conn.topic, 100)
             assert qos.depth == depth, conn.topic
         for conn, timestamp, raw in reader.messages():
             msg = typestore.deserialize_cdr(raw, conn.msgtype)
@@ -147,7 +150,7 @@ def test_rosbags_decodes_every_message(recorded):
                 imu_x.append(msg.angular_velocity.x)
     assert counts == {**{t: N for t in OUTPUTS}, '/frame/angular_velocity': 3,
                       '/frame/linear_acceleration': 1, '/frame/imu': 0, '/drive/voltage': 1,
-                      '/drive/bias': 0, '/diagnostics': 1}
+                      '/drive/bias': 0, '/diagnostics': 1, '/parameter_events': 0}
     ours = [m.angular_velocity.x for t, _, _, m in read_messages(recorded, '/imu/data_raw')]
     assert imu_x == ours and all(math.isfinite(x) for x in ours)
 
@@ -545,7 +548,8 @@ def test_a_signal_stops_memsgyro_simulate_with_its_file_finished(tmp_path):
 
 def test_a_set_point_changed_by_parameter_is_recorded_as_its_command(tmp_path):
     """drive_voltage set at run time is written as the drive/voltage message it equals, at
-    the sim stamp it took effect, so that replaying the file's commands reproduces it."""
+    the sim stamp it took effect, so that replaying the file's commands reproduces it; every
+    parameter change (gravity here, which no command carries) is on /parameter_events."""
     path = tmp_path / 'param.mcap'
     with ros_context() as ctx:
         node = GyroNode(context=ctx, parameter_overrides=[
@@ -556,12 +560,23 @@ def test_a_set_point_changed_by_parameter_is_recorded_as_its_command(tmp_path):
         probe.clock(T0 + 5 * MS)
         (result,) = node.set_parameters([Parameter('drive_voltage', value=4.0)])
         assert result.successful
+        probe.clock(T0 + 8 * MS)
+        (result,) = node.set_parameters([Parameter('gravity', value=[0.0, 0.0, -9.7])])
+        assert result.successful
         probe.clock(T0 + 10 * MS)
         probe.close()
         node.close()
         node.destroy_node()
     got = [(log, msg.data) for _, _, log, msg in read_messages(path, '/drive/voltage')]
     assert got == [(T0 + 5 * MS, 4.0)]
+    # Every change is in the file as rclpy's /parameter_events has it, at its sim stamp.
+    events = [(log, msg) for _, _, log, msg in read_messages(path, '/parameter_events')]
+    assert [log for log, _ in events] == [T0 + 5 * MS, T0 + 8 * MS]
+    assert all(ns_from_time(m.stamp) == log and m.node == '/gyro_node' for log, m in events)
+    (voltage,), (gravity,) = (m.changed_parameters for _, m in events)
+    assert (voltage.name, voltage.value.double_value) == ('drive_voltage', 4.0)
+    assert (gravity.name, list(gravity.value.double_array_value)) == ('gravity',
+                                                                      [0.0, 0.0, -9.7])
 
 
 def test_a_signal_during_start_up_stops_cleanly_and_finishes_the_file(tmp_path, monkeypatch,

@@ -26,7 +26,7 @@ import time
 from typing import List, Optional
 
 from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import SetParametersResult
+from rcl_interfaces.msg import ParameterEvent, SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -37,7 +37,8 @@ from memsgyro_sim.ros.commands import ON_TIMEOUT
 from memsgyro_sim.ros.entry import help_text, run_node, spin_until_done
 from memsgyro_sim.ros.messages import (
     clock_message, CLOCK_QOS, CLOCK_SUB_QOS, COMMAND_QOS, COMMAND_TOPICS, DIAGNOSTICS_QOS,
-    DIAGNOSTICS_TOPIC, ns_from_time, OUTPUT_QOS, OUTPUT_TOPICS)
+    DIAGNOSTICS_TOPIC, ns_from_time, OUTPUT_QOS, OUTPUT_TOPICS, PARAMETER_EVENTS_TOPIC,
+    time_from_ns)
 from memsgyro_sim.ros.parameters import (
     check_values, declare_parameters, parameter_values, ParameterError, ParameterSpec)
 from memsgyro_sim.ros.recording import RunRecording
@@ -263,6 +264,11 @@ class GyroNode(Node):
         run = self._run
         if run is None:
             return
+        # Into the recording as rclpy's /parameter_events has it (a change before the run
+        # starts is logged at its start, stamped 0).
+        run.record(PARAMETER_EVENTS_TOPIC, ParameterEvent(
+            stamp=time_from_ns(run.now_ns()), node=self.get_fully_qualified_name(),
+            changed_parameters=[p.to_parameter_msg() for p in params]))
         for param in params:
             name, value = param.name, param.value
             if name == 'gravity':

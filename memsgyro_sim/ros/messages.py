@@ -34,7 +34,8 @@ from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped, Vector3Stamped
 import numpy as np
 from rclpy.qos import (
-    DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
+    DurabilityPolicy, HistoryPolicy, qos_profile_parameter_events, QoSProfile,
+    ReliabilityPolicy)
 from rosgraph_msgs.msg import Clock
 from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import Imu, JointState
@@ -73,6 +74,9 @@ CLOCK_SUB_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 /clock publishers (rosbag2's player, Gazebo) reach it as well as reliable ones."""
 
 DIAGNOSTICS_TOPIC = '/diagnostics'
+# A recording's log of the node's own parameter changes, as rclpy publishes them.
+PARAMETER_EVENTS_TOPIC = '/parameter_events'
+PARAMETER_EVENTS_QOS = qos_profile_parameter_events
 
 # Relative topic names -> message class, as published / subscribed by the gyro node.
 OUTPUT_TOPICS = {

@@ -2,8 +2,9 @@
 
 ``RunRecording`` opens a ``memsgyro_sim.io.recorder.McapRecorder`` (ros2 profile, zstd
 chunks, a chunk flushed and fsynced at least every second so a SIGKILL loses at most one
-second), registers every output topic, command topic and ``/diagnostics`` with the QoS the
-node offers, and writes the metadata that makes the run reproducible from the file alone:
+second), registers every output topic, command topic, ``/diagnostics`` and
+``/parameter_events`` (the node's parameter changes at run time) with the QoS the node
+offers, and writes the metadata that makes the run reproducible from the file alone:
 
 - ``memsgyro_sim``: package ``version``, ``source`` (``gyro_node`` or ``memsgyro simulate``),
   ``seed``, ``device`` name, ``start_time_ns`` (the stamp of sim time 0; written when the
@@ -23,6 +24,7 @@ import os
 from typing import Any, Callable, Dict, Iterable, List, Mapping, Optional, Tuple, Union
 
 from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import ParameterEvent
 from rclpy.qos import QoSProfile
 
 from memsgyro_sim import __version__
@@ -31,7 +33,7 @@ from memsgyro_sim.analysis.recorded_run import (DEVICE_METADATA_KEY, DEVICE_META
 from memsgyro_sim.io.recorder import McapRecorder, RecorderStats
 from memsgyro_sim.ros.messages import (
     COMMAND_QOS, COMMAND_TOPICS, DIAGNOSTICS_QOS, DIAGNOSTICS_TOPIC, OUTPUT_QOS, OUTPUT_TOPICS,
-    type_name)
+    PARAMETER_EVENTS_QOS, PARAMETER_EVENTS_TOPIC, type_name)
 from memsgyro_sim.ros.parameters import parameters_yaml
 
 __all__ = ['RunRecording', 'default_topic_names', 'emit', 'run_topics']
@@ -54,6 +56,7 @@ def run_topics(names: Mapping[str, str]) -> Dict[str, Tuple[Any, QoSProfile]]:
     for rel, cls in COMMAND_TOPICS.items():
         topics[names[rel]] = (cls, COMMAND_QOS)
     topics[DIAGNOSTICS_TOPIC] = (DiagnosticArray, DIAGNOSTICS_QOS)
+    topics[PARAMETER_EVENTS_TOPIC] = (ParameterEvent, PARAMETER_EVENTS_QOS)
     return topics
 
 
