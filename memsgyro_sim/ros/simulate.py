@@ -11,9 +11,12 @@ external time mode that reproduces the run from the recorded commands
 (``memsgyro replay RUN.mcap --clock --topics <command topics>``).
 """
 
+from contextlib import contextmanager
 import math
 from pathlib import Path
+import signal
 import sys
+import threading
 from typing import Dict, List, Optional, Tuple
 
 import numpy as np
@@ -67,8 +70,6 @@ def _node_parameters(args) -> Dict[str, object]:
 
 def simulate_mcap(args) -> int:
     """Run ``args.duration`` seconds and record ``args.out``; print a summary; exit status."""
-    from memsgyro_sim.cli import print_json, print_table
-    from memsgyro_sim.model.device import device_yaml_text
     from memsgyro_sim.sim.gyro import GyroSimulator
     if not (args.duration > 0 and math.isfinite(args.duration)):
         raise ValueError(f'--duration must be a positive number of seconds, got {args.duration}')
@@ -80,6 +81,34 @@ def simulate_mcap(args) -> int:
                         noise=not args.no_noise)
     out = Path(args.out)
     params = _node_parameters(args)
+    with _stop_requests() as stop:
+        return _record(args, sim, streams, out, params, stop)
+
+
+@contextmanager
+def _stop_requests():
+    """SIGINT and SIGTERM noted in the list yielded, not raised: an exception raised by the
+    signal in the middle of a write left half a message record in the chunk, which readers
+    that walk the chunk (rosbags) refuse. The run loop stops at its next turn."""
+    stop: List[str] = []
+    signals = (signal.SIGINT, signal.SIGTERM)
+    if threading.current_thread() is not threading.main_thread():
+        yield stop                                # only the main thread gets signals
+        return
+    before = {sig: signal.getsignal(sig) for sig in signals}
+    for sig in signals:
+        signal.signal(sig, lambda signum, frame: stop.append(signal.Signals(signum).name))
+    try:
+        yield stop
+    finally:
+        for sig, handler in before.items():
+            signal.signal(sig, handler)
+
+
+def _record(args, sim, streams, out: Path, params: dict, stop: List[str]) -> int:
+    """The run of ``simulate_mcap``, recorded; stops early once ``stop`` names a signal."""
+    from memsgyro_sim.cli import print_json, print_table
+    from memsgyro_sim.model.device import device_yaml_text
     recording = RunRecording(out, default_topic_names(), source='memsgyro simulate',
                              node_name=NODE_NAME, sim=sim, device_name=args.device,
                              device_yaml=device_yaml_text(args.device), seed=args.seed,
@@ -98,7 +127,7 @@ def simulate_mcap(args) -> int:
     rate_sum = 0.0
     try:
         k = 0
-        while k < n:
+        while k < n and not stop:
             t = k * sim.output_period
             for topic, values in _command_values(streams, t).items():
                 if values != held[topic]:
@@ -116,12 +145,11 @@ def simulate_mcap(args) -> int:
             k = j
             if k % per_diagnostics == 0 or k == n:
                 run.diagnostics(run.health('memsgyro_simulate', args.device, 'fast'))
-    except KeyboardInterrupt:
-        run.close()
-        print(f'{out}: the run up to t = {sim.t:.6g} s, finished', file=sys.stderr)
-        raise
     finally:
         run.close()
+    if stop:
+        print(f'{out}: the run up to t = {sim.t:.6g} s, finished', file=sys.stderr)
+        raise KeyboardInterrupt(stop[0])          # memsgyro: 'stopped by', 128 + signal
     stats = recording.stats
     summary = {'device': args.device, 'out': str(out), 'seed': int(args.seed),
                'samples': run.samples, 'duration_s': float(sim.t),
