@@ -365,6 +365,39 @@ def test_the_budget_of_a_drive_not_in_closed_loop_is_refused(mode):
         noise_budget(device_from_dict(data))
 
 
+@pytest.mark.parametrize('pressure', [1.333, 1e-2, 1e-4])
+def test_the_drive_envelope_time_constant_is_2q_over_w_at_any_vacuum(pressure):
+    """tau = -d arg(drive)/dw at the lock sets the PLL and AGC gains; for a second-order mode
+    it is 2 Q / w_d (Q, w_d from the Jacobian's eigenvalues: an independent path). Measured
+    within 1e-9 (Q 700 to 4e7; what couples the other modes): tolerance 1e-6. A finite
+    difference of the phase with a step of 1e-6 w saturated at 127 s: 30.9 s for 32.5 at
+    1e-2 Pa, 126 s for 6754 at 1e-4."""
+    data = midos_data()
+    data['environment']['pressure'] = pressure
+    resp = gyro_response(Dynamics(DeviceModel.from_device(device_from_dict(data))))
+    expected = 2 * resp.drive_q / (2 * math.pi * resp.drive_mode_frequency)
+    assert resp.drive_tau == pytest.approx(expected, rel=1e-6, abs=0)
+
+
+@pytest.mark.parametrize('pressure', [1e-2, 1e-3])
+def test_a_vacuum_packaged_drive_locks_as_fast_and_reads_the_rate(pressure):
+    """Q 2e5 and 2.9e6: the PLL range covers the drive's softening with amplitude (0.35 Hz at
+    1 um, beyond the 20 bandwidths, 0.2 Hz, it was limited to), and the AGC brakes an
+    overshoot with an antiphase drive instead of waiting out tau = 2 Q / w (33 s, 470 s) at
+    0 V. Before, it never locked and read -1.06 to +1.0 for 1 rad/s. Measured: locked at
+    0.121 s, 0.99961 rad/s (the linearised scale factor's -3.9e-4, docs/noise.md): the
+    lock time of the nominal device (0.15 s) and its 1e-3."""
+    data = midos_data()
+    data['environment']['pressure'] = pressure
+    sim = GyroSimulator(device_from_dict(data), seed=0, noise=False)
+    sim.set_frame_rate([1.0, 0.0, 0.0])
+    s = sim.run(LOCK_TIME_S)
+    assert s.locked[-1]
+    mean, s = settle_mean(sim, 0.1, 0.05)
+    assert s.locked.all()
+    assert mean['rate'] == pytest.approx(1.0, rel=1e-3, abs=0)
+
+
 OPEN_LOOP_SETTLE_S = 1.5       # 13 drive envelope time constants 2 Q_d / w_d (0.113 s)
 
 

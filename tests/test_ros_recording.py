@@ -518,22 +518,7 @@ def test_a_signal_stops_memsgyro_simulate_with_its_file_finished(tmp_path):
             procs[sig] = subprocess.Popen(
                 [exe, 'simulate', '--duration', '600', '--out', str(path)], stdout=log,
                 stderr=subprocess.STDOUT, env=dict(os.environ))
-    try:
-        end = time.monotonic() + 180
-        waiting = set(runs)
-        while waiting and time.monotonic() < end:
-            for sig in list(waiting):
-                assert procs[sig].poll() is None, _log(runs[sig])
-                if _imu_count(runs[sig]) > 0:
-                    procs[sig].send_signal(sig)
-                    waiting.discard(sig)
-            time.sleep(0.2)
-        assert not waiting, f'no data recorded within 180 s for {waiting}'
-        codes = {sig: p.wait(timeout=60) for sig, p in procs.items()}
-    finally:
-        for p in procs.values():
-            if p.poll() is None:
-                p.kill()
+    codes = _signal_when_recording(procs, runs, 180)
     from rosbags.highlevel import AnyReader
     for sig, path in runs.items():
         assert codes[sig] == 128 + sig, (sig, _log(path))
@@ -544,6 +529,28 @@ def test_a_signal_stops_memsgyro_simulate_with_its_file_finished(tmp_path):
         with AnyReader([path]) as reader:
             imu = [c for c in reader.connections if c.topic == '/imu/data_raw']
             assert sum(1 for _ in reader.messages(connections=imu)) > 0, sig.name
+
+
+def _signal_when_recording(procs, runs, timeout_s):
+    """Send each process (keyed by its signal) that signal once its file ``runs[sig]`` has a
+    flushed chunk of Imu messages (at most 1 s after them, the recorder's flush interval);
+    return their exit codes. Whatever fails, no process is left running."""
+    try:
+        end = time.monotonic() + timeout_s
+        waiting = set(runs)
+        while waiting and time.monotonic() < end:
+            for sig in list(waiting):
+                assert procs[sig].poll() is None, _log(runs[sig])
+                if _imu_count(runs[sig]) > 0:
+                    procs[sig].send_signal(sig)
+                    waiting.discard(sig)
+            time.sleep(0.2)
+        assert not waiting, f'no data recorded within {timeout_s} s for {waiting}'
+        return {sig: p.wait(timeout=60) for sig, p in procs.items()}
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.kill()
 
 
 def test_a_set_point_changed_by_parameter_is_recorded_as_its_command(tmp_path):
@@ -606,24 +613,7 @@ def test_sigint_and_sigterm_finish_the_file_sigkill_leaves_a_readable_one(tmp_pa
     runs = {sig: (tmp_path / f'{sig.name}.mcap') for sig in (signal.SIGINT, signal.SIGTERM,
                                                              signal.SIGKILL)}
     procs = {sig: _start_node(path) for sig, path in runs.items()}
-    try:
-        # Wait until each file has a flushed chunk of output messages (at most 1 s after
-        # the messages, the recorder's flush interval).
-        end = time.monotonic() + 120
-        waiting = set(runs)
-        while waiting and time.monotonic() < end:
-            for sig in list(waiting):
-                assert procs[sig].poll() is None, _log(runs[sig])
-                if _imu_count(runs[sig]) > 0:
-                    procs[sig].send_signal(sig)
-                    waiting.discard(sig)
-            time.sleep(0.2)
-        assert not waiting, f'no data recorded within 120 s for {waiting}'
-        codes = {sig: p.wait(timeout=60) for sig, p in procs.items()}
-    finally:
-        for p in procs.values():
-            if p.poll() is None:
-                p.kill()
+    codes = _signal_when_recording(procs, runs, 120)
     for sig, code in codes.items():
         assert code == (-signal.SIGKILL if sig == signal.SIGKILL else 0), (sig, _log(runs[sig]))
     for sig in (signal.SIGINT, signal.SIGTERM):

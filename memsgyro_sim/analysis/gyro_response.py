@@ -210,9 +210,11 @@ def gyro_response(dyn: Dynamics, drive_bias=None, sense_bias=None) -> GyroRespon
             raise DeviceError(f'the drive coordinate {cfg.drive.dof!r} shows no resonance '
                               'that a phase-locked drive could lock to')
     w_lock = brentq(phase_error, lo, hi, xtol=1e-12 * w0)
-    dw = 1e-6 * w_lock
-    tau = -(phase_error(w_lock + dw) - phase_error(w_lock - dw)) / (2 * dw)
-    state = np.linalg.solve(1j * w_lock * np.eye(12) - J, -1j * b)
+    A = 1j * w_lock * np.eye(12) - J
+    state = np.linalg.solve(A, -1j * b)
+    # tau = -d arg(x_d)/dw, exactly: dx/dw = -j A^-1 x for x = A^-1 (-j b). (A finite
+    # difference of the phase saturated once its step outgrew the resonance, Q > 1e5.)
+    tau = float(-(np.linalg.solve(A, -1j * state)[i_d] / state[i_d]).imag)
     state = state / state[i_d]           # drive motion per metre of amplitude (z = cos phi)
     quad = state[i_s]
 

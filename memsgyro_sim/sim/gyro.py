@@ -46,9 +46,12 @@ from memsgyro_sim.sim.thermal_noise import (increment_covariance, increment_fact
 DRIVE_MODES = {'closed_loop': gl.MODE_CLOSED, 'open_loop': gl.MODE_OPEN,
                'direct': gl.MODE_DIRECT}
 # The PLL starts once the drive amplitude passes this fraction of the set-point, and may
-# pull the frequency at most this many drive-mode half-power bandwidths off its start.
+# pull the frequency at most this many drive-mode half-power bandwidths off its start, or
+# this fraction of it if that is more: the parallel-plate drive softens with amplitude
+# (midos_gyro: 0.35 Hz at 1 um, 3.5 Hz at 3 um), which 20 bandwidths of a vacuum-packaged
+# drive (0.2 Hz at Q 2e5) did not reach, so it never locked.
 PLL_GATE = 0.05
-PLL_RANGE_BANDWIDTHS = 20.0
+PLL_RANGE_BANDWIDTHS, PLL_RANGE_FRACTION = 20.0, 1e-2
 # Order of the drive detector's Butterworth low-pass: (2 f_d / f_c)^4 ~ 1e5 suppresses the
 # 2 f_d product term, at ~15 deg of phase lag at the PLL crossover.
 DETECTOR_ORDER = 4
@@ -234,7 +237,8 @@ class GyroSimulator:
         p[gl.P_LOCK_HOLD] = cfg.drive.lock_hold_time
         p[gl.P_DT_OUT] = self.output_period
         p[gl.P_GATE] = PLL_GATE
-        p[gl.P_WDEV] = PLL_RANGE_BANDWIDTHS * wd / max(resp.drive_q, 1.0)
+        p[gl.P_WDEV] = max(PLL_RANGE_BANDWIDTHS / max(resp.drive_q, 1.0),
+                           PLL_RANGE_FRACTION) * wd
         p[gl.P_DEQ], p[gl.P_SEQ] = resp.y_eq[resp.drive_index], resp.y_eq[resp.sense_index]
         p[gl.P_POL] = resp.drive_polarity
         self._p = p

@@ -19,7 +19,9 @@ electronics run at the step rate:
   disturbances entering the drive);
 - AGC: V_ac = Kp' err + Ki' int(err), err = (X_set - a) / X_set, against the envelope
   tau X' = G V_ac - X: s^2 + (1 + G Kp') / tau s + G Ki' / tau with the same placement;
-  conditional integration (no windup) and the limits 0 <= V_ac <= supply;
+  conditional integration (no windup) and the limits -supply <= V_ac <= supply: a negative
+  V_ac drives in antiphase and brakes an overshoot, which a high-Q drive (tau = 32 s at
+  Q 2e5) would otherwise wait out at V_ac = 0;
 - sense demodulator: I = 2 LPF(y r_I), Q = 2 LPF(y r_Q) with r_I = Re(R e^{j phi}) and
   r_Q = Re(j R e^{j phi}), R the unit phasor of the Coriolis response, so that I / SF is
   the rate (`gyro_response`).
@@ -186,9 +188,9 @@ def gyro_loop(y, s, fr, zd, zs, p, c, vbase, vtab, dev, prop, y_ref, phi_stage, 
                     s[S_W] = min(max(w_new, p[P_WC] - p[P_WDEV]), p[P_WC] + p[P_WDEV])
                 err = (p[P_XSET] - amp) / p[P_XSET]
                 v = p[P_KP_AGC] * err + p[P_KI_AGC] * s[S_AGC]
-                if not ((v >= c[C_VDRIVE] and err > 0.0) or (v <= 0.0 and err < 0.0)):
+                if not ((v >= c[C_VDRIVE] and err > 0.0) or (v <= -c[C_VDRIVE] and err < 0.0)):
                     s[S_AGC] += err * h
-                s[S_VAC] = min(max(v, 0.0), c[C_VDRIVE])
+                s[S_VAC] = min(max(v, -c[C_VDRIVE]), c[C_VDRIVE])
             else:
                 s[S_VAC] = c[C_VDRIVE] if p[P_MODE] == MODE_OPEN else 0.0
             # Synchronous demodulation of the sense pick-off.
