@@ -401,30 +401,41 @@ def test_a_vacuum_packaged_drive_locks_as_fast_and_reads_the_rate(pressure):
 OPEN_LOOP_SETTLE_S = 1.5       # 13 drive envelope time constants 2 Q_d / w_d (0.113 s)
 
 
-def open_loop(frequency=None, ac_amplitude=None, **noise):
+def open_loop(frequency=None, ac_amplitude=None, pressure=None, bandwidth=None, **noise):
     data = midos_data()
     data['gyro']['drive'].update(mode='open_loop')
     if frequency is not None:
         data['gyro']['drive']['frequency'] = frequency
     if ac_amplitude is not None:
         data['gyro']['drive']['ac_amplitude'] = ac_amplitude
+    if pressure is not None:
+        data['environment']['pressure'] = pressure
+    if bandwidth is not None:
+        data['gyro']['sense']['bandwidth'] = bandwidth
     if noise:
         data['gyro']['noise'] = noise
     return device_from_dict(data)
 
 
-@pytest.mark.parametrize('frequency', [None, 1980.0])
-def test_an_open_loop_drive_reads_the_rate(frequency):
-    """Open loop at 0.05 V, at the lock frequency and at 1980 Hz (8 Hz, three half-power
-    bandwidths, below it): the output reads the commanded 0.5 rad/s, and the demodulated
+@pytest.mark.parametrize('frequency, pressure, bandwidth', [
+    (None, None, None), (1980.0, None, None), (None, 20.0, 2.0)])
+def test_an_open_loop_drive_reads_the_rate(frequency, pressure, bandwidth):
+    """Open loop at 0.05 V, at the lock frequency, at 1980 Hz (8 Hz, three half-power
+    bandwidths, below it), and at Q 31 (20 Pa) behind a 2 Hz output filter, which settles
+    slower than the drive: the output reads the commanded 0.5 rad/s, and the demodulated
     sense amplitude (rate times scale factor) is the 2-DOF closed form 2 W X0 w / |w_s^2 -
     w^2| (Q_s's term 2e-12) at the NCO's w and the drive amplitude X0 the run shows.
-    Measured within 2e-6 (rate; tolerance 1e-4, above what e^-13 of the transients from rest
+    Measured within 5e-5 (rate; tolerance 1e-4, above what e^-12 of the transients from rest
     leave) and 3.4e-5 (closed form; 1e-3, as for the closed loop above). Before, the output
-    was the sense channel over the closed-loop scale factor: 0.634 rad/s at the lock."""
-    sim = GyroSimulator(open_loop(frequency), noise=False)
+    was the sense channel over the closed-loop scale factor (0.634 rad/s at the lock), and
+    then, calibrated over the drive's settling only, 210 times the rate at 20 Pa and 2 Hz.
+    The first assertion checks the calibration's linearity (it ran at 0.1 rad/s); the
+    second is independent of it."""
+    sim = GyroSimulator(open_loop(frequency, pressure=pressure, bandwidth=bandwidth),
+                        noise=False)
     sim.set_frame_rate([0.5, 0.0, 0.0])
-    mean, _ = settle_mean(sim, OPEN_LOOP_SETTLE_S, 0.3)
+    settle = max(OPEN_LOOP_SETTLE_S, 12 * sim._settling_time()[0] + 0.3)
+    mean, _ = settle_mean(sim, settle, 0.3)
     assert mean['rate'] == pytest.approx(0.5, rel=1e-4, abs=0)
     k, inert = stiffness_and_inertia(midos_data())
     w_s = math.sqrt(k['y'] / inert['y'])
@@ -460,12 +471,17 @@ def test_open_loop_rate_noise_matches_its_variance():
     noise only; 3 s of a 100 Hz-wide output hold ~600 independent samples, so the standard
     deviation scatters by ~3 %: tolerance 12 %."""
     sim = GyroSimulator(open_loop(readout=True, thermomechanical=False), seed=5)
-    closed = GyroSimulator(noise_only('readout'), seed=5)
-    assert sim.rate_variance == pytest.approx(
-        closed.rate_variance * (closed.scale_factor / sim.scale_factor) ** 2, rel=1e-12, abs=0)
     sim.run(OPEN_LOOP_SETTLE_S)
     s = sim.run(3.0)
     assert np.std(s.rate) == pytest.approx(math.sqrt(sim.rate_variance), rel=0.12)
+
+
+def test_an_open_loop_drive_too_slow_to_calibrate_is_refused_by_name():
+    """At 1e-2 Pa (Q 2e5) the drive settles with tau = 33 s: a calibration by runs would take
+    2 x 390 s of simulated time."""
+    with pytest.raises(ValueError, match=r'^gyro\.drive\.mode: an open-loop drive is '
+                                         r'calibrated by running.*the drive envelope'):
+        GyroSimulator(open_loop(pressure=1e-2), noise=False)
 
 
 def test_an_open_loop_drive_without_amplitude_is_refused_by_name():

@@ -61,9 +61,11 @@ DETECTOR_ORDER = 4
 # command plus this fraction of full scale: at 10 steps per millisecond the sense error
 # over 50 ms is 3.3e-5 with W_L = W, 3.4e-5 at 1.5 % off, 5.2e-5 at 5 % (performance.md).
 RELINEARISE_REL, RELINEARISE_ABS = 0.015, 1e-4
-# open_loop's calibration runs (`_calibrate_by_runs`) last this many drive envelope time
-# constants 2 Q / w_d: the transient from rest has decayed to e^-12 ~ 6e-6 of the motion.
-CALIBRATION_TAUS = 12.0
+# open_loop's calibration runs (`_calibrate_by_runs`) last this many time constants of the
+# slowest transient (`_settling_time`; it has decayed to e^-12 ~ 6e-6), at most this many
+# seconds of simulated time each, at this fraction of full scale, in blocks of samples.
+CALIBRATION_TAUS, CALIBRATION_MAX_S, CALIBRATION_RATE = 12.0, 300.0, 0.01
+CALIBRATION_BLOCK = 1000
 # Linearisations kept for reuse (~15 kB each): a rate that comes back (a rate table's
 # plateaus, an oscillating manoeuvre) takes the kept one nearest to it within the bound
 # above instead of a new one (0.45 ms); beyond this many the least recently used goes.
@@ -279,36 +281,71 @@ class GyroSimulator:
     def _calibrate_by_runs(self) -> None:
         """open_loop: the scale factor and demodulation phase that make the rate output read a
         rate, from two noise-free runs of this device from rest at +-W about the rate axis
-        (W a tenth of full scale; the difference cancels the quadrature and the W^2 terms),
-        each CALIBRATION_TAUS drive envelope time constants long, the output averaged over
-        the last fifth. The linearised forced response misses the steady state: the
-        parallel-plate force's spring depends on the drive amplitude and moves the resonance
-        by a fraction of its bandwidth (midos_gyro at 0.05 V: 26 deg and 9 %), which an
-        open-loop drive, unlike the PLL, does not follow. It takes 2 x 1.36 s of simulated
-        time for midos_gyro (~0.15 s of wall time), in proportion to Q_d for others."""
+        (W = CALIBRATION_RATE of full scale, well inside the sense's linear range; the
+        difference cancels the quadrature and the W^2 terms), at zero specific force, the
+        output averaged over the last fifth of each. The linearised forced response misses
+        the steady state: the parallel-plate force's spring depends on the drive amplitude
+        and moves the resonance by a fraction of its bandwidth (midos_gyro at 0.05 V: 26 deg
+        and 9 %), which an open-loop drive, unlike the PLL, does not follow. Each run lasts
+        CALIBRATION_TAUS of the slowest transient (`_settling_time`): 2 x 1.36 s of
+        simulated time for midos_gyro, ~0.15 s of wall time; more than CALIBRATION_MAX_S is
+        refused by name."""
+        settle, what = self._settling_time()
+        duration = CALIBRATION_TAUS * settle
+        if duration > CALIBRATION_MAX_S:
+            raise DeviceError(
+                f'gyro.drive.mode: an open-loop drive is calibrated by running it to steady '
+                f'state, {CALIBRATION_TAUS:g} x {settle:.3g} s ({what}) here, beyond the '
+                f'{CALIBRATION_MAX_S:g} s allowed; allowed: closed_loop, a lower Q '
+                '(environment.pressure), or GyroSimulator(..., calibrate=False) for the '
+                'linearised calibration, which misses the drive\'s softening with amplitude')
         twin = GyroSimulator(self.device, drive_mode='open_loop', output_rate=self.output_rate,
                              bandwidth=self.bandwidth, noise=False, calibrate=False)
-        n = int(np.ceil(CALIBRATION_TAUS * self.response.drive_tau * self.output_rate))
-        w_cal = 0.1 * self.full_scale
-        g, pulled_in = 0j, False                # (I + j Q) per rad/s, in the twin's units
+        n = int(np.ceil(duration * self.output_rate))
+        keep = max(n // 5, 1)
+        w_cal = CALIBRATION_RATE * self.full_scale
+        g = 0j                                  # (I + j Q) per rad/s, in the twin's units
         for sign in (1.0, -1.0):
             w = np.zeros(3)
             w[self.rate_axis] = sign * w_cal
             twin.set_frame_rate(w)
             twin.reset()
-            out = twin.advance(n)
-            last = slice(-max(n // 5, 1), None)
-            g += sign * complex(np.mean(out.rate[last]), np.mean(out.quadrature[last]))
-            pulled_in = pulled_in or twin.pulled_in
+            total, done = 0j, 0
+            while done < n:             # in blocks: only the last fifth is summed
+                out = twin.advance(min(CALIBRATION_BLOCK, n - done))
+                tail = slice(max(n - keep - done, 0), None)
+                total += complex(np.sum(out.rate[tail]), np.sum(out.quadrature[tail]))
+                done += len(out)
+            if twin.pulled_in:
+                raise DeviceError(f'gyro.drive.ac_amplitude: the open-loop drive at '
+                                  f'{self.config.drive.ac_amplitude:g} V pulls the mass in; '
+                                  'allowed: a smaller amplitude')
+            g += sign * total / keep
         g /= 2 * w_cal
-        if pulled_in or not (np.isfinite(g) and abs(g) > 0):
-            raise DeviceError('gyro.drive.ac_amplitude: the open-loop drive at '
-                              f'{self.config.drive.ac_amplitude:g} V gives no rate output '
-                              '(pulled in, or no drive motion); allowed: a smaller amplitude')
+        if not (np.isfinite(g) and abs(g) > 0):
+            raise DeviceError('gyro.rate_axis: the open-loop drive moves the sense coordinate '
+                              'by no rate about it (the calibration read 0)')
         self.scale_factor *= abs(g)
         R = complex(self._p[gl.P_RR], self._p[gl.P_RI]) * g / abs(g)
         self._p[gl.P_SF] = self.scale_factor
         self._p[gl.P_RR], self._p[gl.P_RI] = R.real, R.imag
+
+    def _settling_time(self) -> tuple[float, str]:
+        """(time constant [s], what it is) of the slowest transient of an open-loop run from
+        rest: the drive envelope 2 Q_d / w_d; the output filter's slowest pole, 1 / (2 pi B
+        sin(pi / 2n)) for a Butterworth of order n and bandwidth B; and the sense mode's
+        ringing 2 Q_s / w_s when it lies within B 10^(3/n) of the drive frequency, where the
+        filter takes less than 1e-3 of it off (beyond, the ringing is also averaged out)."""
+        resp, f_drive = self.response, self._p[gl.P_WC] / (2 * np.pi)
+        order = self.config.sense.filter_order
+        times = {'the drive envelope 2 Q_d / w_d': resp.drive_tau,
+                 'the output filter': 1 / (2 * np.pi * self.bandwidth
+                                           * np.sin(np.pi / (2 * order)))}
+        if abs(resp.sense_mode_frequency - f_drive) < self.bandwidth * 10 ** (3 / order):
+            times['the sense mode 2 Q_s / w_s, near the drive frequency'] = (
+                resp.sense_q / (np.pi * resp.sense_mode_frequency))
+        what = max(times, key=times.get)
+        return float(times[what]), what
 
     # --- state ---------------------------------------------------------------------------
     def reset(self, state=None, seed: Optional[int] = None) -> None:
