@@ -45,7 +45,7 @@ class DriveConfig(StrictModel):
         'the file\'s operating point: closed_loop at the set-point amplitude at the lock; '
         'open_loop by noise-free runs at its frequency and AC amplitude and zero specific '
         'force (under 1 g midos_gyro\'s open-loop scale factor moves by 4.5 %: the drive '
-        'resonance moves with the mass; runs longer than 300 s, a drive Q above ~1e4, are '
+        'resonance moves with the mass; runs longer than 300 s, a drive Q above ~1.5e5, are '
         'refused); direct as '
         'closed_loop, so it reads the rate only for a drive at the set-point amplitude at '
         'resonance. The noise budget (memsgyro mdr) is closed_loop\'s')
