@@ -179,7 +179,10 @@ def test_zero_rate_noise_matches_the_budget(source):
     # 15 % (issue 3): 1.5 s of a 100 Hz-wide output holds ~300 independent samples, so the
     # standard deviation itself scatters by ~4 %.
     assert np.std(s.rate) == pytest.approx(expected, rel=0.15)
-    assert sim.rate_variance == pytest.approx(expected ** 2, rel=1e-3, abs=0)
+    # The published variance integrates the density through the filter; the density is not
+    # quite flat over the band (the rate response at f_d +- f): 1.5e-3 (thermomechanical)
+    # and 4.3e-3 (readout) below the flat density's n^2 ENBW. Tolerance 1e-2.
+    assert sim.rate_variance == pytest.approx(expected ** 2, rel=1e-2, abs=0)
 
 
 def test_brownian_rate_noise_does_not_depend_on_the_step():

@@ -38,6 +38,7 @@ from memsgyro_sim.model.dynamics import Dynamics
 
 RAD_S_TO_DEG_H = 180.0 / np.pi * 3600.0
 BAND_POINTS = 400             # baseband frequencies of the MDR's integral over the bandwidth
+VARIANCE_POINTS = 2000        # the same for the output variance's integral up to f_max
 
 
 def arw_deg_rth(density_one_sided: float) -> float:
@@ -105,18 +106,16 @@ def element_input_maps(dyn: Dynamics, y: np.ndarray, volts: np.ndarray) -> np.nd
     return out
 
 
-def budget_from_response(dyn: Dynamics, resp: GyroResponse, bandwidth_hz: float,
-                         thermomechanical: bool = True, readout: bool = True,
-                         drive_voltage: bool = False) -> NoiseBudget:
-    """The budget at an already linearised operating point (`gyro_response`)."""
+def rate_noise_psd(dyn: Dynamics, resp: GyroResponse, f_hz: np.ndarray,
+                   thermomechanical: bool = True, readout: bool = True,
+                   drive_voltage: bool = False) -> dict:
+    """{source: n_rate(f)^2}, the one-sided rate-noise PSD [(rad/s)^2/Hz] of each source at
+    the baseband frequencies f_hz: (S_s(f_d + f) + S_s(f_d - f)) over the rate response at
+    f, squared (module docstring), at the set-point amplitude."""
     cfg = gyro_config(dyn.model.device)
     model: DeviceModel = dyn.model
     amplitude = cfg.drive.amplitude_setpoint
-    sf = resp.scale_factor(amplitude)
-    # Baseband frequencies 0 .. BW, geometric from 1e-9 BW: near mode matching the rate
-    # response turns at f_s / 2 Q_s (3e-3 Hz for midos_gyro), and the trapezoid rule on
-    # this grid integrates the resulting f^2 growth of the density to ~1e-4.
-    f = np.r_[0.0, np.geomspace(1e-9 * bandwidth_hz, bandwidth_hz, BAND_POINTS)]
+    f = np.asarray(f_hz, float)
     w = 2 * np.pi * f
     h = resp.sense_rows(np.r_[resp.omega + w, resp.omega - w])      # upper, lower sideband
     kT = Boltzmann * model.device.environment.temperature
@@ -134,16 +133,47 @@ def budget_from_response(dyn: Dynamics, resp: GyroResponse, bandwidth_hz: float,
         psd['drive_voltage'] = (np.abs(h @ resp.b_drive) ** 2
                                 * cfg.noise.drive_voltage_density ** 2)
     response = resp.rate_response(f, amplitude)
+    return {k: (np.maximum(v, 0.0)[:f.size] + np.maximum(v, 0.0)[f.size:]) / response ** 2
+            for k, v in psd.items()}
+
+
+def budget_from_response(dyn: Dynamics, resp: GyroResponse, bandwidth_hz: float,
+                         thermomechanical: bool = True, readout: bool = True,
+                         drive_voltage: bool = False) -> NoiseBudget:
+    """The budget at an already linearised operating point (`gyro_response`)."""
+    cfg = gyro_config(dyn.model.device)
+    amplitude = cfg.drive.amplitude_setpoint
+    sf = resp.scale_factor(amplitude)
+    # Baseband frequencies 0 .. BW, geometric from 1e-9 BW: near mode matching the rate
+    # response turns at f_s / 2 Q_s (3e-3 Hz for midos_gyro), and the trapezoid rule on
+    # this grid integrates the resulting f^2 growth of the density to ~1e-4.
+    f = np.r_[0.0, np.geomspace(1e-9 * bandwidth_hz, bandwidth_hz, BAND_POINTS)]
     density, band_mdr = {}, {}
-    for k, v in psd.items():
-        v = np.maximum(v, 0.0)
-        n2 = (v[:f.size] + v[f.size:]) / response ** 2               # n_rate(f)^2
+    for k, n2 in rate_noise_psd(dyn, resp, f, thermomechanical, readout,
+                                drive_voltage).items():
         density[k] = float(np.sqrt(n2[0]))
         band_mdr[k] = float(np.sqrt(np.trapezoid(n2, f)))
     total = float(np.sqrt(sum(d * d for d in density.values())))
     return NoiseBudget(sf, sf * cfg.sense.pickoff.gain, total, bandwidth_hz, density,
                        band_mdr, resp.drive_frequency, resp.sense_mode_frequency, amplitude,
                        resp.quadrature_rate)
+
+
+def output_variance(dyn: Dynamics, resp: GyroResponse, bandwidth_hz: float, order: int,
+                    f_max_hz: float, **sources) -> float:
+    """Variance [(rad/s)^2] of the rate output: int_0^f_max n_rate(f)^2 |H(f)|^2 df with H
+    the order-n Butterworth low-pass of corner bandwidth_hz, |H|^2 = 1 / (1 + (f/B)^2n)
+    (`rate_noise_psd`). For a flat density it is n^2 ENBW; near mode matching the density
+    has a peak (or a notch) at the mode split, which the grid resolves: geometric from 1e-9
+    B, and refined about |f_s - f_d| over 1e-3 to 1e3 times the sense half-bandwidth."""
+    split = abs(resp.sense_mode_frequency - resp.drive_frequency)
+    half = resp.sense_mode_frequency / (2 * resp.sense_q)
+    around = split + half * np.r_[-np.geomspace(1e3, 1e-3, VARIANCE_POINTS // 4), 0.0,
+                                  np.geomspace(1e-3, 1e3, VARIANCE_POINTS // 4)]
+    f = np.unique(np.r_[0.0, np.geomspace(1e-9 * bandwidth_hz, f_max_hz, VARIANCE_POINTS),
+                        around[(around > 0) & (around < f_max_hz)]])
+    n2 = sum(rate_noise_psd(dyn, resp, f, **sources).values())
+    return float(np.trapezoid(n2 / (1 + (f / bandwidth_hz) ** (2 * order)), f))
 
 
 def check_bandwidth(cfg, bandwidth_hz) -> float:

@@ -31,14 +31,14 @@ from scipy.linalg import expm
 from memsgyro_sim.analysis.equilibrium import RateJacobian, state_scales
 from memsgyro_sim.analysis.gyro_response import (check_drive_reachable, gyro_config, gyro_response,
                                                  open_loop_sense)
-from memsgyro_sim.analysis.noise_budget import budget_from_response
+from memsgyro_sim.analysis.noise_budget import budget_from_response, output_variance
 from memsgyro_sim.arguments import finite_number, flag
 from memsgyro_sim.model.assembly import DeviceModel
 from memsgyro_sim.model.device import as_device, Device, DeviceError
 from memsgyro_sim.model.dynamics import Dynamics
 from memsgyro_sim.model.gyro_config import DOF_NAMES
 from memsgyro_sim.sim import gyro_loop as gl
-from memsgyro_sim.sim.filters import butter_sos, butterworth_enbw
+from memsgyro_sim.sim.filters import butter_sos
 from memsgyro_sim.sim.integrator import DP5, KINEMATIC_ROWS, LawsonPropagators
 from memsgyro_sim.sim.thermal_noise import (increment_covariance, increment_factor,
                                             input_matrix, load_directions)
@@ -260,8 +260,11 @@ class GyroSimulator:
         self._normals = np.empty(0)     # `_loop`'s buffer for a block's standard normals
         self.budget = budget_from_response(self.dyn, resp, self.bandwidth,
                                            **self._noise_on)
-        self.rate_variance = (self.budget.rate_noise_density_rad_s_rthz ** 2
-                              * butterworth_enbw(cfg.sense.filter_order, self.bandwidth))
+        # The output's variance, its PSD through the output filter: n^2 ENBW where the
+        # density is flat, but near mode matching it has a peak or a notch at the split.
+        self.rate_variance = output_variance(self.dyn, resp, self.bandwidth,
+                                             cfg.sense.filter_order, self.output_rate / 2,
+                                             **self._noise_on)
 
         self._waveform = None
         self._c = np.zeros(gl.N_CMD)
