@@ -73,19 +73,51 @@ def test_scale_factor_matches_the_closed_form_sense_amplitude(rate_steps):
         assert measured == pytest.approx(y0, rel=1e-3, abs=0), (w, measured, y0)
 
 
-def test_scale_factor_is_the_closed_form_at_the_set_point():
-    """The scale factor the output is divided by, 2 X_set w_d / |w_s^2 - w_d^2| (Q_s's term
-    is 2e-12): w_d the drive's z mode (closed_forms.biased_drive_mode; the PLL locks where
-    the phase is -90 degrees, at the undamped frequency), w_s the guided-beam sense mode.
-    Measured 6e-8 (w_d) and 1.2e-7 (the scale factor, where an error of w_d counts
-    1 + 2 w_d^2 / (w_s^2 - w_d^2) = 2.2 times): tolerances 1e-6."""
+def _duffing_lock(data):
+    """The drive's lock at its set-point amplitude X: the biased z mode w_0
+    (closed_forms.biased_drive_mode) softened by the parallel-plate force's quadratic and
+    cubic terms, F = F_0 (1 - u/d)^-2 = F_0 (1 + 2u/d + 3u^2/d^2 + 4u^3/d^3 + ...) at the
+    sagged gap d: w = w_0 + (9 a_3 w_0^2 - 10 a_2^2) X^2 / (24 w_0^3) with a_2 = -3 F_0 / m d^2,
+    a_3 = -4 F_0 / m d^3 (Nayfeh & Mook 1979, Nonlinear Oscillations, sec. 4.1); (w_0, w)."""
+    k, inert = stiffness_and_inertia(data)
+    m = inert['z']
+    (el,) = [e for e in data['electrodes'] if e['source'] == data['gyro']['drive']['source']]
+    area = math.prod(hi - lo for lo, hi in el['extent'].values())
+    g, v = el['gap'], data['gyro']['drive']['dc_bias']
+    z0 = 0.0
+    for _ in range(100):                            # the sag, as in biased_drive_mode
+        z0 = EPS0 * area * v ** 2 / (2 * (g - z0) ** 2) / k['z']
+    d = g - z0
+    f0 = EPS0 * area * v ** 2 / (2 * d ** 2)
+    a2, a3 = -3 * f0 / (m * d ** 2), -4 * f0 / (m * d ** 3)
+    w0, _ = biased_drive_mode(data)
+    x = data['gyro']['drive']['amplitude_setpoint']
+    return w0, w0 + (9 * a3 * w0 ** 2 - 10 * a2 ** 2) * x ** 2 / (24 * w0 ** 3)
+
+
+def test_the_lock_and_scale_factor_are_the_closed_forms_at_the_set_point(rate_steps):
+    """The drive locks where the parallel-plate drive has softened at the set-point amplitude
+    (`drive_at_amplitude`, harmonic balance): 0.35 Hz below the biased z mode at 1 um. The
+    shift against the second-order closed form (`_duffing_lock`): measured 1.3 % of it,
+    the next order's X^2 (13.7 % at 3 um: 9 times as much); tolerance 3 %. The lock
+    against the PLL's frequency in the full nonlinear run at up to 1 rad/s: 1.3e-7;
+    tolerance 1e-6. The
+    scale factor 2 X_set w_d / |w_s^2 - w_d^2| at that lock (Q_s's term is 2e-12), w_s the
+    guided-beam sense mode: 1e-6 (measured 1.2e-7). Before, the lock was the linear mode's,
+    so that the output read 3.9e-4 low (and 32 % near mode matching)."""
     data = midos_data()
-    sim = GyroSimulator('midos_gyro', seed=0, noise=False)
+    sim, _, steps = rate_steps
     k, inert = stiffness_and_inertia(data)
     w_s = math.sqrt(k['y'] / inert['y'])
-    w_d, _ = biased_drive_mode(data)
+    w0, w_lock = _duffing_lock(data)
+    w_d = 2 * math.pi * sim.response.drive_frequency
+    assert (w_d - w0) == pytest.approx(w_lock - w0, rel=0.03, abs=0)
+    assert w0 - w_d == pytest.approx(2 * math.pi * 0.35, rel=0.02)
+    for w, mean, _ in steps:         # (10 rad/s moves it 1.2e-6 more: centrifugal softening)
+        if abs(w) <= 1.0:
+            assert mean['drive_frequency'] == pytest.approx(w_d / (2 * math.pi), rel=1e-6,
+                                                            abs=0)
     x_set = data['gyro']['drive']['amplitude_setpoint']
-    assert sim.response.drive_frequency == pytest.approx(w_d / (2 * math.pi), rel=1e-6)
     assert sim.scale_factor == pytest.approx(2 * x_set * w_d / abs(w_s ** 2 - w_d ** 2),
                                              rel=1e-6, abs=0)
 
@@ -371,15 +403,17 @@ def test_the_budget_of_a_drive_not_in_closed_loop_is_refused(mode):
 @pytest.mark.parametrize('pressure', [1.333, 1e-2, 1e-4])
 def test_the_drive_envelope_time_constant_is_2q_over_w_at_any_vacuum(pressure):
     """tau = -d arg(drive)/dw at the lock sets the PLL and AGC gains; for a second-order mode
-    it is 2 Q / w_d (Q, w_d from the Jacobian's eigenvalues: an independent path). Measured
-    within 1e-9 (Q 700 to 4e7; what couples the other modes): tolerance 1e-6. A finite
+    it is 2 Q / w_d = 2 m / c (Q, w_d from the Jacobian's eigenvalues: an independent path).
+    Measured within 1.6e-6 (Q 700 to 4e7: the first-harmonic damping that the drive's
+    amplitude adds, `drive_at_amplitude`, which the eigenvalues at rest do not have):
+    tolerance 1e-5. A finite
     difference of the phase with a step of 1e-6 w saturated at 127 s: 30.9 s for 32.5 at
     1e-2 Pa, 126 s for 6754 at 1e-4."""
     data = midos_data()
     data['environment']['pressure'] = pressure
     resp = gyro_response(Dynamics(DeviceModel.from_device(device_from_dict(data))))
     expected = 2 * resp.drive_q / (2 * math.pi * resp.drive_mode_frequency)
-    assert resp.drive_tau == pytest.approx(expected, rel=1e-6, abs=0)
+    assert resp.drive_tau == pytest.approx(expected, rel=1e-5, abs=0)
 
 
 @pytest.mark.parametrize('pressure', [1e-2, 1e-3])
@@ -450,11 +484,13 @@ def test_an_open_loop_drive_reads_the_rate(frequency, pressure, bandwidth):
 
 def test_the_linearised_open_loop_response_is_the_runs_at_small_amplitude():
     """The linearised forced response (`open_loop_sense`, calibrate=False) against the
-    noise-free runs that calibrate the output. The two differ by 9 % in scale factor and
-    0.45 rad (26 degrees) in phase at 0.05 V (1.4 um of drive) through the parallel-plate
-    force's amplitude-dependent spring, which goes as X^2: 1e-4 of that at 0.0005 V, 4.5e-5
-    rad. Measured there 2.4e-5 and 7e-5 rad: tolerances 1e-4 and 2e-4 rad; at 0.05 V the
-    difference is checked to be above 5 % and 20 degrees (the runs are needed)."""
+    noise-free runs that calibrate the output, both driven at the lock frequency of the
+    1 um set-point. They differ by 0.55 rad (31 degrees) in phase at 0.05 V (1.4 um of
+    drive, whose resonance has softened by twice the set-point's 0.35 Hz, which the
+    linearised response does not have), through the parallel-plate force's spring, which
+    goes as X^2: 1e-4 of that at 0.0005 V, 5.5e-5 rad. Measured there 3.7e-5 (scale
+    factor) and 6.7e-5 rad: tolerances 1e-4 and 2e-4 rad; at 0.05 V the phase is checked
+    to differ by more than 20 degrees (the runs are needed)."""
     for volts, agree in ((0.0005, True), (None, False)):
         dev = open_loop(ac_amplitude=volts)
         lin = GyroSimulator(dev, noise=False, calibrate=False)
@@ -465,7 +501,7 @@ def test_the_linearised_open_loop_response_is_the_runs_at_small_amplitude():
             assert ratio == pytest.approx(1.0, rel=0, abs=1e-4)
             assert phase[1] == pytest.approx(phase[0], rel=0, abs=2e-4)
         else:
-            assert abs(ratio - 1.0) > 0.05 and abs(phase[1] - phase[0]) > math.radians(20)
+            assert abs(phase[1] - phase[0]) > math.radians(20)
 
 
 def test_open_loop_rate_noise_matches_its_variance():

@@ -32,6 +32,9 @@ from memsgyro_sim.model.dynamics import Dynamics
 from memsgyro_sim.model.gyro_config import DOF_NAMES, GyroConfig
 
 AXES = {'x': 0, 'y': 1, 'z': 2}
+# The describing function of the drive at its amplitude (`drive_at_amplitude`): phases of
+# the orbit sampled, passes of its 0th and 2nd harmonics, and passes of the lock with it.
+HARMONIC_PHASES, HARMONIC_ITERATIONS, AMPLITUDE_ITERATIONS = 32, 4, 3
 
 
 @dataclass
@@ -41,6 +44,7 @@ class GyroResponse:
     y_eq: np.ndarray          # (12,) static equilibrium with the DC biases
     volts: np.ndarray         # (n_sources,) DC voltages of the operating point
     J: np.ndarray             # (12, 12) Jacobian at y_eq
+    J_drive: np.ndarray       # (12, 12) J at the set-point amplitude (`drive_at_amplitude`)
     b_drive: np.ndarray       # (12,) d(dy/dt)/dV of the NCO's V_ac (polarity included)
     drive_polarity: float     # +-1: the NCO applies V_dc + polarity V_ac sin(phi)
     drive_index: int          # state index of the drive coordinate
@@ -69,7 +73,7 @@ class GyroResponse:
         """(len(w), 12): e_s H(w), the sense coordinate's response to each state input."""
         e = np.zeros(12)
         e[self.sense_index] = 1.0
-        A = 1j * np.asarray(w, float)[:, None, None] * np.eye(12) - self.J
+        A = 1j * np.asarray(w, float)[:, None, None] * np.eye(12) - self.J_drive
         rhs = np.broadcast_to(e, (len(w), 12))[..., None]
         return np.linalg.solve(np.swapaxes(A, 1, 2), rhs)[..., 0]
 
@@ -195,31 +199,39 @@ def gyro_response(dyn: Dynamics, drive_bias=None, sense_bias=None) -> GyroRespon
             '(docs/noise.md): raise environment.pressure (the films damp about as p), or '
             'give the device a squeeze film (squeeze_films) or a damper (bushings[].damping)')
 
-    def drive_phasor(w):
-        # z phasor under the force V_ac sin(phi) <-> phasor -j per volt.
-        return (np.linalg.solve(1j * w * np.eye(12) - J, -1j * b))[i_d]
+    def lock(J_):
+        """(w_lock, A, state): where the drive's phase is -90 deg with J_, and its motion."""
+        def phase_error(w):
+            # z phasor under the force V_ac sin(phi) <-> phasor -j per volt.
+            return np.angle(np.linalg.solve(1j * w * np.eye(12) - J_, -1j * b)[i_d])
+        w0 = 2 * np.pi * md.frequency_hz
+        lo, hi = w0 * (1 - 0.2 / max(md.q, 1)), w0 * (1 + 0.2 / max(md.q, 1))
+        while phase_error(lo) < 0 or phase_error(hi) > 0:
+            lo, hi = lo - (hi - lo), hi + (hi - lo)
+            if lo <= 0:
+                raise DeviceError(f'the drive coordinate {cfg.drive.dof!r} shows no resonance '
+                                  'that a phase-locked drive could lock to')
+        w = brentq(phase_error, lo, hi, xtol=1e-12 * w0)
+        A_ = 1j * w * np.eye(12) - J_
+        return w, A_, np.linalg.solve(A_, -1j * b)
 
-    def phase_error(w):
-        return np.angle(drive_phasor(w))
-
-    w0 = 2 * np.pi * md.frequency_hz
-    lo, hi = w0 * (1 - 0.2 / max(md.q, 1)), w0 * (1 + 0.2 / max(md.q, 1))
-    while phase_error(lo) < 0 or phase_error(hi) > 0:
-        lo, hi = lo - (hi - lo), hi + (hi - lo)
-        if lo <= 0:
-            raise DeviceError(f'the drive coordinate {cfg.drive.dof!r} shows no resonance '
-                              'that a phase-locked drive could lock to')
-    w_lock = brentq(phase_error, lo, hi, xtol=1e-12 * w0)
-    A = 1j * w_lock * np.eye(12) - J
-    state = np.linalg.solve(A, -1j * b)
+    # The lock at the set-point amplitude: the drive row's first-harmonic stiffness and
+    # damping there (the parallel-plate drive softens as X^2), found with the lock.
+    J_drive = J
+    for _ in range(AMPLITUDE_ITERATIONS):
+        w_lock, A, state = lock(J_drive)
+        J_drive = drive_at_amplitude(dyn, y_eq, volts, J, state / state[i_d],
+                                     cfg.drive.amplitude_setpoint, i_d, w_lock)
+    w_lock, A, state = lock(J_drive)
     # tau = -d arg(x_d)/dw, exactly: dx/dw = -j A^-1 x for x = A^-1 (-j b). (A finite
     # difference of the phase saturated once its step outgrew the resonance, Q > 1e5.)
     tau = float(-(np.linalg.solve(A, -1j * state)[i_d] / state[i_d]).imag)
+    drive_gain = float(abs(state[i_d]))
     state = state / state[i_d]           # drive motion per metre of amplitude (z = cos phi)
     quad = state[i_s]
 
     ax = AXES[cfg.rate_axis]
-    per_axis = [coriolis_response(dyn, y_eq, volts, J, state, w_lock, a, i_d, i_s)
+    per_axis = [coriolis_response(dyn, y_eq, volts, J_drive, state, w_lock, a, i_d, i_s)
                 for a in range(3)]
     c, sense = per_axis[ax]
     size = [abs(s_) for _, s_ in per_axis]
@@ -232,9 +244,35 @@ def gyro_response(dyn: Dynamics, drive_bias=None, sense_bias=None) -> GyroRespon
             f'and to the drive motion along {cfg.drive.dof!r}); allowed: '
             + (', '.join(coupling) if coupling else 'none: no rate axis couples the drive '
                'to the sense coordinate'))
-    return GyroResponse(y_eq, volts, J, b, polarity, i_d, i_s, ax, w_lock / (2 * np.pi),
-                        float(abs(drive_phasor(w_lock))), float(tau), complex(sense),
+    return GyroResponse(y_eq, volts, J, J_drive, b, polarity, i_d, i_s, ax,
+                        w_lock / (2 * np.pi), drive_gain, float(tau), complex(sense),
                         complex(quad), md.frequency_hz, ms.frequency_hz, md.q, ms.q, c)
+
+
+def drive_at_amplitude(dyn: Dynamics, y_eq, volts, J, motion, amplitude: float, i_d: int,
+                       w: float) -> np.ndarray:
+    """J with the drive row's first-harmonic stiffness and damping along the orbit of drive
+    amplitude ``amplitude`` at w (motion: the 12-state phasor, 1 at i_d): harmonic balance
+    of the full dy/dt (nonlinear remainder r = f - f(y_eq) - J (y - y_eq)) with harmonics
+    0, 1 and 2 of the orbit, the 0th and 2nd solved with J and fed back until they settle.
+    For a quadratic and cubic spring it reproduces w + (9 a3 w^2 - 10 a2^2) X^2 / 24 w^3
+    (Nayfeh & Mook 1979, Nonlinear Oscillations, sec. 4.1), which the tests check."""
+    theta = 2 * np.pi * np.arange(HARMONIC_PHASES) / HARMONIC_PHASES
+    e1, e2 = np.exp(1j * theta), np.exp(2j * theta)
+    first = amplitude * (motion[None, :] * e1[:, None]).real
+    f_eq = dyn(y_eq, volts)
+    dc = np.zeros(12)
+    second = np.zeros(12, complex)
+    for _ in range(HARMONIC_ITERATIONS):
+        orbit = y_eq + dc + first + (second[None, :] * e2[:, None]).real
+        r = np.array([dyn(y, volts) for y in orbit]) - f_eq - (orbit - y_eq) @ J.T
+        dc = np.linalg.solve(-J, r.mean(axis=0))
+        second = np.linalg.solve(2j * w * np.eye(12) - J, 2 * (r * e2.conj()[:, None]).mean(0))
+    c1 = 2 * (r[:, 6 + i_d] * e1.conj()).mean()     # r_d = Re(c1 e^{j theta}), z = X cos
+    out = J.copy()
+    out[6 + i_d, i_d] += c1.real / amplitude
+    out[6 + i_d, 6 + i_d] += c1.imag / (amplitude * w)
+    return out
 
 
 def coriolis_response(dyn: Dynamics, y_eq, volts, J, motion, w, axis: int, drive_index: int,
