@@ -477,8 +477,11 @@ def cmd_device_format(args) -> int:
 
 def cmd_recover(args) -> int:
     from memsgyro_sim.io.recover import recover
-    if Path(args.output).exists() and not args.force:
-        raise UsageError(f'{args.output} exists; --force replaces it')
+    if Path(args.output).exists():
+        if Path(args.output).resolve() == Path(args.input).resolve():
+            raise UsageError('the output must not be the input')
+        if not args.force:
+            raise UsageError(f'{args.output} exists; --force replaces it')
     got = recover(args.input, args.output, overwrite=args.force)
     end = None if got.last_log_time_ns is None else got.last_log_time_ns * 1e-9
     result = {'input': args.input, 'output': args.output, 'cut': got.cut,
@@ -619,16 +622,20 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
 
     shown, warnings.showwarning = warnings.showwarning, show_warning
     # SIGTERM (a timeout, a job scheduler) stops a run as Ctrl-C does: the files it writes
-    # are finished on the way out. rclpy replaces the handler where a command starts it.
+    # are finished on the way out. Not for the commands that start rclpy (replay), whose
+    # signal handling passes the signal on to a handler installed before it and so lost
+    # replay's closing summary.
     terminate = signal.getsignal(signal.SIGTERM)
-    if threading.current_thread() is threading.main_thread():
+    ours = (args.command not in OWN_SIGNAL_HANDLING
+            and threading.current_thread() is threading.main_thread())
+    if ours:
         signal.signal(signal.SIGTERM, _interrupt)
     try:
         return args.func(args)
     except KeyboardInterrupt as e:
-        name = e.args[0] if e.args else 'SIGINT'
-        print(f'memsgyro {args.command}: stopped by {name}', file=sys.stderr)
-        return 128 + signal.Signals[name].value
+        sig = signal.Signals.__members__.get(e.args[0] if e.args else '', signal.SIGINT)
+        print(f'memsgyro {args.command}: stopped by {sig.name}', file=sys.stderr)
+        return 128 + sig.value
     except (DeviceError, UsageError, ValueError, KeyError, FileNotFoundError) as e:
         msg = e.args[0] if isinstance(e, KeyError) and e.args else str(e)
         print(f'memsgyro {args.command}: error: {msg}', file=sys.stderr)
@@ -641,8 +648,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         return 1
     finally:
         warnings.showwarning = shown
-        if threading.current_thread() is threading.main_thread():
+        if ours:
             signal.signal(signal.SIGTERM, terminate)
+
+
+OWN_SIGNAL_HANDLING = {'replay'}     # subcommands that run rclpy, which handles signals
 
 
 def _interrupt(signum, frame):

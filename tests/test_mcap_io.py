@@ -36,6 +36,7 @@ from memsgyro_sim.io.qos import (
 from memsgyro_sim.io.reader import (
     list_topics, read_messages, read_metadata, TruncatedMcapWarning)
 from memsgyro_sim.io.recorder import McapRecorder
+from memsgyro_sim.io.recover import recover
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 SEP = '=' * 80 + '\n'
@@ -607,6 +608,36 @@ def test_a_cut_file_is_recovered_into_one_that_every_reader_opens(tmp_path):
     from rosbags.highlevel import AnyReader
     with AnyReader([out]) as reader:
         assert sum(1 for _ in reader.messages()) == len(kept)
+
+
+def test_recover_keeps_a_foreign_schema_and_a_log_time_of_0(tmp_path):
+    """A type whose .msg this machine does not have keeps the file's own schema and hash, and
+    an MCAP log time of 0 (which the recorder reserves) is written as 1 ns; before, the
+    first raised MessageDefinitionNotFoundError and left an unfinished output."""
+    from mcap.writer import Writer
+    src = tmp_path / 'foreign.mcap'
+    with open(src, 'wb') as f:
+        w = Writer(f)
+        w.start(profile='ros2', library='test')
+        sid = w.register_schema(name='my_pkg/msg/Foo', encoding='ros2msg', data=b'int32 a\n')
+        cid = w.register_channel(topic='/foo', message_encoding='cdr', schema_id=sid,
+                                 metadata={'topic_type_hash': 'RIHS01_ab'})
+        w.add_message(cid, log_time=0, data=b'\x00\x01\x00\x00\x07\x00\x00\x00',
+                      publish_time=0)
+        w.add_message(cid, log_time=5, data=b'\x00\x01\x00\x00\x08\x00\x00\x00',
+                      publish_time=5)
+        w.finish()
+    out = tmp_path / 'out.mcap'
+    got = recover(src, out)
+    assert (got.messages, got.topics, got.last_log_time_ns, got.cut) == (2, 1, 5, None)
+    with open(out, 'rb') as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        (schema,) = summary.schemas.values()
+        (channel,) = summary.channels.values()
+        times = [m.log_time for _, _, m in reader.iter_messages()]
+    assert (schema.name, schema.data) == ('my_pkg/msg/Foo', b'int32 a\n')
+    assert channel.metadata['topic_type_hash'] == 'RIHS01_ab' and times == [1, 5]
 
 
 def test_background_flush_without_further_writes(tmp_path):

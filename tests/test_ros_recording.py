@@ -437,7 +437,7 @@ def test_a_record_file_that_cannot_be_opened_is_refused_at_start_up(tmp_path, ca
             f'record:={path}']
     assert gyro_node.main(argv) == 2
     err = capsys.readouterr().err
-    assert f"gyro_node: error: parameter 'record' ('{path}')" in err
+    assert f"gyro_node: error: parameter 'record' ('{path}'): the file exists" in err
     assert 'record_overwrite:=true replaces it' in err
     assert path.read_bytes() == b'an older run'
     missing = tmp_path / 'no_such_dir' / 'run.mcap'

@@ -29,7 +29,7 @@ import os
 from pathlib import Path
 import threading
 import time
-from typing import Any, Dict, Optional, Union
+from typing import Any, Dict, Optional, Tuple, Union
 import warnings
 
 from mcap.writer import CompressionType, Writer
@@ -248,13 +248,16 @@ class McapRecorder:
         with self._lock:
             return {t.topic: t.type_name for t in self._topics.values()}
 
-    def add_topic(self, topic: str, type_name: str, qos_yaml: Any = None) -> None:
+    def add_topic(self, topic: str, type_name: str, qos_yaml: Any = None,
+                  definition: Optional[Tuple[str, str, str]] = None) -> None:
         """Register ``topic`` with ROS type ``type_name`` (``pkg/msg/Type``).
 
         ``qos_yaml`` is the ``offered_qos_profiles`` string (default: reliable, volatile,
-        keep_last 10); an ``rclpy.qos.QoSProfile`` is converted.  Registering the same topic
-        again with the same type is a no-op; with another type it raises ``ValueError``.
-        Raises ``MessageDefinitionNotFoundError`` if the type's ``.msg`` cannot be found.
+        keep_last 10); an ``rclpy.qos.QoSProfile`` is converted.  ``definition`` (schema
+        encoding, schema text, topic_type_hash) is what to write as another file holds it;
+        by default the installed ``.msg`` files give them.  Registering the same topic again with the same
+        type is a no-op; with another type it raises ``ValueError``.  Raises
+        ``MessageDefinitionNotFoundError`` if the type's ``.msg`` cannot be found.
         """
         if not isinstance(topic, str) or not topic:
             raise ValueError(f'topic must be a non-empty str; got {topic!r}')
@@ -263,13 +266,16 @@ class McapRecorder:
             qos_yaml = offered_qos_profiles_yaml()
         elif not isinstance(qos_yaml, str):
             qos_yaml = offered_qos_profiles_yaml_from_profile(qos_yaml)
-        encoding, text = message_definition(type_name)
-        try:
-            rihs = type_hash(type_name)
-        except MessageDefinitionNotFoundError as exc:
-            warnings.warn(f'no type hash for {type_name}: {exc}; writing an empty '
-                          'topic_type_hash', RuntimeWarning, stacklevel=2)
-            rihs = ''
+        if definition is not None:
+            encoding, text, rihs = definition
+        else:
+            encoding, text = message_definition(type_name)
+            try:
+                rihs = type_hash(type_name)
+            except MessageDefinitionNotFoundError as exc:
+                warnings.warn(f'no type hash for {type_name}: {exc}; writing an empty '
+                              'topic_type_hash', RuntimeWarning, stacklevel=2)
+                rihs = ''
         with self._lock:
             known = self._topics.get(topic)
             if known is not None:

@@ -5,8 +5,8 @@ mcap's indexed reader and ``ros2 bag`` need the summary that the cut took. ``rec
 the schemas, channels, messages and metadata records in file order, as the reader does
 (``reader.scan_records``), and writes them again with ``McapRecorder``, which adds a summary
 (statistics, indexes) and a fresh ``rosbag2`` record counting what was recovered. Messages
-keep their bytes, log and publish times and their channels' QoS; the schemas are rosbag2's
-text of the installed message definitions, as every file the recorder writes has them.
+keep their bytes, log and publish times (a log time of 0, which the recorder reserves, is
+written as 1 ns) and their channels' QoS and schemas.
 """
 
 from dataclasses import dataclass
@@ -55,22 +55,25 @@ def recover(src: Union[str, os.PathLike], dst: Union[str, os.PathLike],
         channels: Dict[int, Optional[str]] = {}      # id -> topic, None if not written
         skipped, last = [], None
         messages = 0
-        with warnings.catch_warnings():
-            warnings.simplefilter('ignore', TruncatedMcapWarning)   # `cut` says it
-            for record in scan_records(stream, src):
-                if isinstance(record, Schema):
-                    schemas[record.id] = record
-                elif isinstance(record, Channel):
-                    channels[record.id] = _add_channel(out, record, schemas, skipped)
-                elif isinstance(record, Message):
-                    topic = channels.get(record.channel_id)
-                    if topic is not None:
-                        out.write(topic, record.data, record.log_time, record.publish_time)
-                        messages += 1
-                        last = record.log_time if last is None else max(last, record.log_time)
-                elif isinstance(record, Metadata) and record.name != BAG_METADATA_NAME:
-                    out.add_metadata(record.name, dict(record.metadata))
-        out.close()
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter('ignore', TruncatedMcapWarning)   # `cut` says it
+                for record in scan_records(stream, src):
+                    if isinstance(record, Schema):
+                        schemas[record.id] = record
+                    elif isinstance(record, Channel):
+                        channels[record.id] = _add_channel(out, record, schemas, skipped)
+                    elif isinstance(record, Message):
+                        topic = channels.get(record.channel_id)
+                        if topic is not None:
+                            log = max(record.log_time, 1)
+                            out.write(topic, record.data, log, record.publish_time)
+                            messages += 1
+                            last = log if last is None else max(last, log)
+                    elif isinstance(record, Metadata) and record.name != BAG_METADATA_NAME:
+                        out.add_metadata(record.name, dict(record.metadata))
+        finally:
+            out.close()             # a finished file of what was written, whatever failed
     if out.error:
         raise OSError(f'{dst}: {out.error}')
     return Recovered(messages, sum(t is not None for t in channels.values()), last, cut,
@@ -79,10 +82,13 @@ def recover(src: Union[str, os.PathLike], dst: Union[str, os.PathLike],
 
 def _add_channel(out: McapRecorder, channel: Channel, schemas: Dict[int, Schema],
                  skipped: list) -> Optional[str]:
-    """Register ``channel`` on ``out`` with its QoS; its topic, or None (not cdr, no schema)."""
+    """Register ``channel`` on ``out`` with its QoS and schema; its topic, or None (not cdr,
+    no schema)."""
     schema = schemas.get(channel.schema_id)
     if channel.message_encoding != 'cdr' or schema is None or not schema.name:
         skipped.append(channel.topic)
         return None
-    out.add_topic(channel.topic, schema.name, channel.metadata.get('offered_qos_profiles'))
+    out.add_topic(channel.topic, schema.name, channel.metadata.get('offered_qos_profiles'),
+                  definition=(schema.encoding, schema.data.decode('utf-8'),
+                              channel.metadata.get('topic_type_hash', '')))
     return channel.topic

@@ -31,10 +31,11 @@ def spin_until_done(node: Node) -> None:
         rclpy.spin_once(node, timeout_sec=0.1)
 
 
-def help_text(name: str, doc: str, specs: Sequence[ParameterSpec]) -> str:
-    """Usage, the first paragraph of the node's docstring and its parameters."""
+def help_text(name: str, doc: Optional[str], specs: Sequence[ParameterSpec]) -> str:
+    """Usage, the first paragraph of the node's docstring (None under python -OO) and its
+    parameters."""
     lines = [f'usage: {name} [--ros-args -p NAME:=VALUE ... | --params-file FILE.yaml]', '',
-             ' '.join(doc.strip().split('\n\n')[0].replace('``', '').split()), '',
+             ' '.join((doc or '').strip().split('\n\n')[0].replace('``', '').split()), '',
              'parameters:']
     for spec in specs:
         lines.append(f'  {spec.name} (default {spec.default!r}'
@@ -46,20 +47,21 @@ def help_text(name: str, doc: str, specs: Sequence[ParameterSpec]) -> str:
 
 
 def run_node(name: str, make_node: Callable[[], Node], run: Callable[[Node], Optional[int]],
-             args: Optional[List[str]] = None, usage: str = '') -> int:
+             args: Optional[List[str]] = None,
+             usage: Optional[Callable[[], str]] = None) -> int:
     """``rclpy.init(args)``, ``node = make_node()``, ``run(node)``; return the exit status:
-    what ``run`` returned (None: 0), 0 after a signal or ``--help`` (printing ``usage``), 2
-    for arguments rcl cannot parse or that are not ROS arguments. Without ``usage`` (a
+    what ``run`` returned (None: 0), 0 after a signal or ``--help`` (printing ``usage()``),
+    2 for arguments rcl cannot parse or that are not ROS arguments. Without ``usage`` (a
     command that parsed its own arguments, ``memsgyro replay``) the arguments outside
     ``--ros-args`` are not looked at."""
     own = []
-    if usage:
+    if usage is not None:
         try:
             own = remove_ros_args(sys.argv[1:] if args is None else list(args))
         except _rclpy.RCLError:
             pass                # a rule rcl cannot parse: rclpy.init below reports it
     if '-h' in own or '--help' in own:
-        print(usage)
+        print(usage())
         return 0
     if own:
         print(f'{name}: error: unrecognized arguments: {" ".join(own)} (a node takes '

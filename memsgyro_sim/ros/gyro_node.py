@@ -98,8 +98,8 @@ SPECS = (
     ParameterSpec('diagnostics_period', 1.0, '/diagnostics period (wall time)', 's',
                   (0.01, 3600.0), read_only=True),
     ParameterSpec('record', '', 'MCAP file to record the run to (empty: off)', read_only=True),
-    ParameterSpec('record_overwrite', False, 'replace an existing record file (else: a '
-                  'recorder error, publishing continues)', read_only=True),
+    ParameterSpec('record_overwrite', False, 'replace an existing record file (else: the '
+                  'node does not start)', read_only=True),
 )
 
 
@@ -120,6 +120,10 @@ class GyroNode(Node):
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)
         p = self._p = declare_parameters(self, SPECS)
+        if p['record'] and Path(p['record']).exists() and not p['record_overwrite']:
+            # Before the simulator and its compilation (up to 2 min on a fresh machine).
+            raise ParameterError(f"parameter 'record' ({p['record']!r}): the file exists "
+                                 '(record_overwrite:=true replaces it)')
         notice = threading.Timer(_COMPILE_NOTICE_S, self.get_logger().info, (
             'compiling the simulation kernels (the first start after an install or an '
             'update: about 2 min; later starts load them from the cache)',))
@@ -216,10 +220,7 @@ class GyroNode(Node):
         if recording.error:
             # Not a run that goes on unrecorded: the file asked for cannot be written at all.
             recording.close()
-            hint = (' (record_overwrite:=true replaces it)'
-                    if Path(p['record']).exists() and not p['record_overwrite'] else '')
-            raise ParameterError(f"parameter 'record' ({p['record']!r}): {recording.error}"
-                                 f'{hint}')
+            raise ParameterError(f"parameter 'record' ({p['record']!r}): {recording.error}")
         return recording
 
     def _log_recorder_error(self) -> None:
@@ -438,4 +439,5 @@ def _run(node: GyroNode) -> int:
 
 def main(args=None) -> int:
     """Entry point of ``ros2 run memsgyro_sim gyro_node``."""
-    return run_node('gyro_node', GyroNode, _run, args, help_text('gyro_node', __doc__, SPECS))
+    return run_node('gyro_node', GyroNode, _run, args,
+                    lambda: help_text('gyro_node', __doc__, SPECS))

@@ -52,7 +52,7 @@ class ParameterSpec:
         """Human-readable allowed values, e.g. 'a double in [0.0, 1e+05] Hz'."""
         kind = _KIND[type(self.default[0] if _is_array(self.default) else self.default)]
         if _is_array(self.default):
-            kind = f'a list of {len(self.default)} {kind}s'
+            kind = f'a list of {kind}s'     # of any length: a node checks the ones it fixes
         else:
             kind = f'a{"n" if kind[0] in "aeiou" else ""} {kind}'
         text = kind

@@ -132,4 +132,4 @@ class RateTable(Node):
 def main(args=None) -> int:
     """Entry point of ``ros2 run memsgyro_sim rate_table``."""
     return run_node('rate_table', RateTable, spin_until_done, args,
-                    help_text('rate_table', __doc__, SPECS))
+                    lambda: help_text('rate_table', __doc__, SPECS))

@@ -242,8 +242,8 @@ def replay(path: Union[str, Path], rate: float = 1.0, clock_hz: Optional[float] 
         count = players[0].play(rate, loop, ok=ok)
         print(f'memsgyro replay: {count} messages from {path}', flush=True)
         if players[0].max_lag_s > LAG_REPORT_S:
-            print(f'memsgyro replay: up to {players[0].max_lag_s:.3g} s behind the log time '
-                  f'(this machine did not keep up with --rate {rate:g})', file=sys.stderr,
-                  flush=True)
+            print(f'memsgyro replay: a message went out up to {players[0].max_lag_s:.3g} s '
+                  f'of wall time late (this machine did not keep up with --rate {rate:g})',
+                  file=sys.stderr, flush=True)
 
     return run_node('memsgyro replay', make_node, run)

@@ -148,7 +148,8 @@ def _record(args, sim, streams, out: Path, params: dict, stop: List[str]) -> int
     finally:
         run.close()
     if stop:
-        print(f'{out}: the run up to t = {sim.t:.6g} s, finished', file=sys.stderr)
+        print(f'{out}: the run up to t = {run.samples * sim.output_period:.6g} s, finished',
+              file=sys.stderr)
         raise KeyboardInterrupt(stop[0])          # memsgyro: 'stopped by', 128 + signal
     stats = recording.stats
     summary = {'device': args.device, 'out': str(out), 'seed': int(args.seed),

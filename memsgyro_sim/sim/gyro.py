@@ -158,6 +158,7 @@ class GyroSimulator:
         self.bandwidth = finite_number(
             'bandwidth', cfg.sense.bandwidth if bandwidth is None else bandwidth, 'Hz')
         noise = flag('noise', noise)
+        calibrate = flag('calibrate', calibrate)
         if not 0 < self.output_rate <= 1e5:
             raise ValueError(f'output_rate must be in (0, 1e5] Hz, got {self.output_rate}')
         if not 0 < self.bandwidth < self.output_rate / 2:
