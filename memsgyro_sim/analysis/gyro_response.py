@@ -10,7 +10,10 @@ cross-coupling of the model are in it:
 - H(w) = (j w I - J)^-1, the state response to a phasor input (signals are Re(P e^{j phi})).
 - The drive locks where the drive coordinate responds as X cos(phi) to the drive force
   V_ac sin(phi) (phase of H b_v at -90 deg, the resonance of a second-order mode);
-  tau = d(arg)/dw there is the envelope time constant 2Q/w_d of the drive mode.
+  tau = d(arg)/dw there is the envelope time constant 2Q/w_d of the drive mode. Both at
+  the set-point amplitude X: the drive row of J takes the first-harmonic stiffness and
+  damping along that orbit (`drive_at_amplitude`, harmonic balance), as the parallel-plate
+  drive softens as X^2 (J_drive; J itself stays the small-signal Jacobian).
 - The Coriolis input per rad/s about the rate axis is the bilinear part of dy/dt in the
   frame rate and the drive motion (-2 W x r_dot, and the rotational terms), taken by central
   differences; the sense phasor per rad/s and per metre of drive amplitude is S = e_s H c.
@@ -296,8 +299,8 @@ def coriolis_response(dyn: Dynamics, y_eq, volts, J, motion, w, axis: int, drive
 def open_loop_sense(dyn: Dynamics, resp: GyroResponse, f_hz: float) -> complex:
     """Sense phasor [m per (rad/s) per V of V_ac] of a drive held open loop at f_hz: the drive
     motion there is the forced response (j w 1 - J)^-1 (-j b) V_ac to V_ac sin(phi) (module
-    docstring), and its Coriolis input is linear in it. At the lock frequency it is
-    sense_phasor times drive_gain."""
+    docstring), and its Coriolis input is linear in it: all with the small-signal J, since
+    an open-loop amplitude is not the set-point (GyroSimulator calibrates by runs)."""
     w = 2 * np.pi * f_hz
     motion = np.linalg.solve(1j * w * np.eye(12) - resp.J, -1j * resp.b_drive)
     drive = motion[resp.drive_index]
