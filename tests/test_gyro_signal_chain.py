@@ -528,6 +528,22 @@ def test_an_open_loop_drive_without_amplitude_is_refused_by_name():
         GyroSimulator(open_loop(ac_amplitude=0.0), noise=False)
 
 
+def test_an_overdamped_drive_and_a_sense_bias_past_pull_in_are_refused_by_key():
+    """At 1e4 Pa the film overdamps the drive; a 60 V sense bias is past the sense source's
+    45.77 V pull-in, which the drive bias cannot help."""
+    data = midos_data()
+    data['environment']['pressure'] = 1e4
+    with pytest.raises(ValueError, match=r"^gyro\.drive\.dof: no oscillating mode is "
+                                         r"dominated by 'z': its modes are overdamped"):
+        noise_budget(device_from_dict(data))
+    data = midos_data()
+    data['gyro']['sense']['dc_bias'] = 60.0
+    with pytest.raises(ValueError, match=r'gyro\.drive\.dc_bias: no value of it helps, the '
+                                         r'other biases alone are past pull-in; '
+                                         r'gyro\.sense\.dc_bias allowed below 45\.77 V'):
+        noise_budget(device_from_dict(data))
+
+
 def test_a_drive_bias_turned_over_while_running_keeps_the_lock():
     """drive/bias -5 V on a gyro locked at +5 V: the force at the drive frequency flips
     with the bias, and so does the NCO's polarity, so the loop does not notice."""

@@ -140,7 +140,8 @@ def _beyond_pull_in(dyn: Dynamics, cfg: GyroConfig, volts, error: NoEquilibrium)
             limits.append(f'{key} allowed below {v:.4g} V with the other biases as they are '
                           f'(memsgyro pullin --source {src}: with them at 0 V)')
         except ValueError:
-            limits.append(f'{key}: the other biases alone leave no stable equilibrium')
+            limits.append(f'{key}: no value of it helps, the other biases alone are past '
+                          'pull-in')
     return (f'{", ".join(keys) or "gyro.drive.dc_bias"}: {error}; '
             + ('; '.join(limits) or 'allowed: below pull-in'))
 
@@ -152,11 +153,11 @@ RATE_AXIS_MIN = 1e-6
 MAX_DRIVE_Q = 1e12
 
 
-def _mode_near(all_modes, dof):
+def _mode_near(all_modes, dof, key):
     found = [mo for mo in all_modes if mo.dominant_dof == dof and mo.frequency_hz > 0]
     if not found:
         overdamped = any(mo.dominant_dof == dof for mo in all_modes)
-        raise DeviceError(f'no oscillating mode is dominated by {dof!r}' + (
+        raise DeviceError(f'{key}: no oscillating mode is dominated by {dof!r}' + (
             ': its modes are overdamped (lower environment.pressure or '
             'squeeze_films[].pressure)' if overdamped else ''))
     return found[0]
@@ -191,8 +192,8 @@ def gyro_response(dyn: Dynamics, drive_bias=None, sense_bias=None) -> GyroRespon
     polarity = -1.0 if b[6 + i_d] > 0.0 else 1.0
     b = polarity * b
     all_modes = jacobian_modes(dyn, J)
-    md = _mode_near(all_modes, cfg.drive.dof)
-    ms = _mode_near(all_modes, cfg.sense.dof)
+    md = _mode_near(all_modes, cfg.drive.dof, 'gyro.drive.dof')
+    ms = _mode_near(all_modes, cfg.sense.dof, 'gyro.sense.dof')
     if not md.q < MAX_DRIVE_Q:
         raise DeviceError(
             f'gyro.drive.dof: the {cfg.drive.dof!r} mode ({md.frequency_hz:.6g} Hz) is all but '
