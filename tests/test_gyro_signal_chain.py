@@ -515,6 +515,23 @@ def test_open_loop_rate_noise_matches_its_variance():
     assert np.std(s.rate) == pytest.approx(math.sqrt(sim.rate_variance), rel=0.12)
 
 
+def test_an_open_loop_drive_is_calibrated_under_the_specific_force_in_force():
+    """Under 1 g the mass sags, the drive's resonance moves, and an open loop at a fixed
+    frequency does not follow: calibrated at 0 g, the output reads 9 % low with the sensor
+    upside down (-1 g along z; 5e-4 low right side up), a physical g-sensitivity.
+    `calibrate()` under -1 g reads the rate again (measured within 1e-5: tolerance 1e-4, as
+    at 0 g); the node does this under its gravity."""
+    sim = GyroSimulator(open_loop(), noise=False)
+    sim.set_specific_force([0.0, 0.0, -9.80665])
+    sim.set_frame_rate([0.5, 0.0, 0.0])
+    mean, _ = settle_mean(sim, OPEN_LOOP_SETTLE_S, 0.3)
+    assert mean['rate'] / 0.5 == pytest.approx(0.91, abs=5e-3)
+    sim.calibrate()
+    sim.reset()
+    mean, _ = settle_mean(sim, OPEN_LOOP_SETTLE_S, 0.3)
+    assert mean['rate'] == pytest.approx(0.5, rel=1e-4, abs=0)
+
+
 def test_an_open_loop_drive_too_slow_to_calibrate_is_refused_by_name():
     """At 1e-2 Pa (Q 2e5) the drive settles with tau = 33 s: a calibration by runs would take
     2 x 390 s of simulated time."""

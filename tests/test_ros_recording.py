@@ -27,6 +27,7 @@ from conftest import venv_scripts_dir
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import Vector3Stamped
 from mcap.reader import make_reader
+import numpy as np
 import pytest
 from rclpy.parameter import Parameter
 from ros_helpers import Probe, ros_context
@@ -43,6 +44,7 @@ from memsgyro_sim.ros.gyro_node import GyroNode
 from memsgyro_sim.ros.messages import ns_from_time
 from memsgyro_sim.ros.parameters import ParameterError
 from memsgyro_sim.ros.replay import Replayer, replay_qos
+from memsgyro_sim.sim.gyro import GyroSimulator
 
 T0 = 5_000_000_000
 MS = 1_000_000
@@ -551,6 +553,24 @@ def _signal_when_recording(procs, runs, timeout_s):
         for p in procs.values():
             if p.poll() is None:
                 p.kill()
+
+
+def test_an_open_loop_run_is_calibrated_under_the_nodes_gravity(tmp_path, capsys):
+    """memsgyro simulate (and gyro_node, through the same GyroRun) calibrate an open-loop
+    drive under their gravity (1 g, right side up, by default), as on a bench: 1 rad/s
+    reads 1.00000 (measured 5e-6; tolerance 1e-4), where the calibration at 0 g read
+    0.9995 (and 0.91 upside down, test_gyro_signal_chain); the file records the scale
+    factor the output was divided by."""
+    path = tmp_path / 'ol.mcap'
+    assert memsgyro(['simulate', '--drive-mode', 'open_loop', '--duration', '2',
+                     '--frame-rate', '1', '0', '0', '--no-noise', '--out', str(path),
+                     '--json']) == 0
+    capsys.readouterr()
+    rate = [m.vector.x for _, _, _, m in read_messages(path, '/rate')]
+    assert np.mean(rate[-500:]) == pytest.approx(1.0, rel=1e-4, abs=0)
+    sf = float(read_metadata(path)['memsgyro_sim']['scale_factor'])
+    at_zero_g = GyroSimulator('midos_gyro', drive_mode='open_loop', noise=False).scale_factor
+    assert abs(sf / at_zero_g - 1) > 2e-4
 
 
 def test_a_set_point_changed_by_parameter_is_recorded_as_its_command(tmp_path):

@@ -163,11 +163,17 @@ class GyroNode(Node):
         recording = None
         if p['record']:
             recording = self._open_recording(p, sim, subs)
-        self._run = GyroRun(
-            sim, frame_id=p['frame_id'], gravity=p['gravity'],
-            max_linear_acceleration=p['max_linear_acceleration'], max_voltage=p['max_voltage'],
-            command_timeout=p['command_timeout'], on_timeout=p['on_timeout'],
-            recording=recording)
+        from memsgyro_sim.model.device import DeviceError
+        try:
+            self._run = GyroRun(
+                sim, frame_id=p['frame_id'], gravity=p['gravity'],
+                max_linear_acceleration=p['max_linear_acceleration'],
+                max_voltage=p['max_voltage'], command_timeout=p['command_timeout'],
+                on_timeout=p['on_timeout'], recording=recording)
+        except DeviceError as exc:          # an open-loop calibration that cannot be done
+            if recording is not None:
+                recording.close()
+            raise ParameterError(f"parameter 'device' ({p['device']!r}): {exc}") from None
         self._recorder_error_logged = False
         self._log_recorder_error()
         for name in ('drive_voltage', 'drive_bias'):
@@ -201,7 +207,8 @@ class GyroNode(Node):
             return GyroSimulator(p['device'], seed=p['seed'],
                                  drive_mode=p['drive_mode'] or None,
                                  output_rate=p['output_rate'] or None,
-                                 bandwidth=p['bandwidth'] or None, noise=p['noise'])
+                                 bandwidth=p['bandwidth'] or None, noise=p['noise'],
+                                 calibrate=False)      # GyroRun calibrates under gravity
         except DeviceError as exc:
             raise ParameterError(f"parameter 'device' ({p['device']!r}): {exc}") from None
         except ValueError as exc:

@@ -72,18 +72,9 @@ class RunRecording:
                                       flush_interval_s=FLUSH_INTERVAL_S, overwrite=overwrite)
         for topic, (cls, qos) in run_topics(self._names).items():
             self._recorder.add_topic(topic, type_name(cls), qos)
-        self._run = {
-            'version': __version__,
-            'source': source,
-            'seed': str(int(seed)),
-            'device': device_name,
-            'rate_axis': str(int(sim.rate_axis)),
-            'output_rate': repr(1.0 / float(sim.output_period)),
-            'rate_variance': repr(float(sim.rate_variance)),
-            'scale_factor': repr(float(sim.scale_factor)),
-            'full_scale': repr(float(sim.full_scale)),
-            'drive_mode': str(sim.drive_mode),
-        }
+        self._sim = sim
+        self._run = {'version': __version__, 'source': source, 'seed': str(int(seed)),
+                     'device': device_name}
         if start_time_ns is not None:
             self.start(start_time_ns)
         self._recorder.add_metadata(DEVICE_METADATA_NAME, {'name': device_name,
@@ -92,11 +83,21 @@ class RunRecording:
             'params_file': parameters_yaml(node_name, parameters)})
 
     def start(self, start_time_ns: int) -> None:
-        """Write the ``memsgyro_sim`` record once the stamp of sim time 0 is known."""
+        """Write the ``memsgyro_sim`` record once the stamp of sim time 0 is known, with the
+        simulator's figures as they are then (an open-loop calibration is done by then)."""
         if self._run is not None:
             self._recorder.add_metadata(RUN_METADATA_NAME, {
-                **self._run, 'start_time_ns': str(int(start_time_ns))})
+                **self._run_record(), 'start_time_ns': str(int(start_time_ns))})
             self._run = None
+
+    def _run_record(self) -> Dict[str, str]:
+        """The ``memsgyro_sim`` record but ``start_time_ns``, from the simulator as it is now."""
+        sim = self._sim
+        return {**self._run, 'rate_axis': str(int(sim.rate_axis)),
+                'output_rate': repr(1.0 / float(sim.output_period)),
+                'rate_variance': repr(float(sim.rate_variance)),
+                'scale_factor': repr(float(sim.scale_factor)),
+                'full_scale': repr(float(sim.full_scale)), 'drive_mode': str(sim.drive_mode)}
 
     @property
     def path(self):
@@ -131,7 +132,7 @@ class RunRecording:
         ``memsgyro_sim`` record here, without ``start_time_ns``.
         """
         if self._run is not None and not self._recorder.closed:
-            self._recorder.add_metadata(RUN_METADATA_NAME, self._run)
+            self._recorder.add_metadata(RUN_METADATA_NAME, self._run_record())
             self._run = None
         self._recorder.close()
 

@@ -78,7 +78,7 @@ def simulate_mcap(args) -> int:
     streams = _waveforms(args)
     sim = GyroSimulator(args.device, seed=args.seed, drive_mode=args.drive_mode,
                         output_rate=args.output_rate, bandwidth=args.bandwidth,
-                        noise=not args.no_noise)
+                        noise=not args.no_noise, calibrate=False)    # GyroRun calibrates
     out = Path(args.out)
     params = _node_parameters(args)
     with _stop_requests() as stop:
@@ -112,7 +112,7 @@ def _record(args, sim, streams, out: Path, params: dict, stop: List[str]) -> int
     recording = RunRecording(out, default_topic_names(), source='memsgyro simulate',
                              node_name=NODE_NAME, sim=sim, device_name=args.device,
                              device_yaml=device_yaml_text(args.device), seed=args.seed,
-                             parameters=params, start_time_ns=0, overwrite=True)
+                             parameters=params, start_time_ns=None, overwrite=True)
     if recording.error:
         raise ValueError(f'--out {out}: {recording.error}')
     run = GyroRun(sim, frame_id=FRAME_ID, gravity=params['gravity'],

@@ -141,7 +141,8 @@ class GyroSimulator:
         device it cannot run (no gyro section, biases past pull-in, a set-point the AGC
         cannot reach), ValueError / TypeError naming a bad argument. calibrate (open_loop
         only): the rate output's scale factor and phase from noise-free runs of the device
-        (`_calibrate_by_runs`); False keeps those of the linearised forced response. Then
+        at zero specific force (`calibrate`, which may be called again under other
+        commands); False keeps those of the linearised forced response. Then
         set_frame_rate
         [rad/s], set_specific_force [m/s^2], set_drive_voltage / set_drive_bias [V], and
         advance(n) or run(seconds) for the samples (GyroSamples, SI units).
@@ -231,8 +232,6 @@ class GyroSimulator:
         p[gl.P_KP_AGC] = max(z2 * w_a * tau - 1, 0.0) / g_norm
         p[gl.P_KI_AGC] = w_a ** 2 * tau / g_norm
         p[gl.P_WC] = 2 * np.pi * f_start
-        p[gl.P_RR], p[gl.P_RI] = R.real, R.imag
-        p[gl.P_SF] = self.scale_factor
         p[gl.P_ID], p[gl.P_IS] = resp.drive_index, resp.sense_index
         p[gl.P_CONTACT] = self.device.contact_gap_fraction
         p[gl.P_LOCK_PH] = cfg.drive.lock_phase_tolerance
@@ -274,20 +273,40 @@ class GyroSimulator:
                                 'open_loop': cfg.drive.ac_amplitude,
                                 'direct': 0.0}[self.drive_mode]
         self._vbase = resp.volts.copy()
+        # What `calibrate` starts from: the closed loop's scale factor and variance, and the
+        # linearised calibration (the same for closed loop and direct).
+        self._calibration_base = (sf_closed, self.rate_variance, self.scale_factor, R)
+        self._set_calibration(self.scale_factor, R)
         if open_loop and calibrate:
-            self._calibrate_by_runs()
-        # Every source of the budget reaches the output as sense motion over the rate
-        # response X |S| (`budget_from_response`), so the variance goes as 1 / SF^2: exact for
-        # an open-loop drive at the lock frequency; off it the band's shape is the lock's.
-        self.rate_variance *= (sf_closed / self.scale_factor) ** 2
+            self.calibrate()
         self.reset()
+
+    def calibrate(self) -> None:
+        """open_loop: calibrate the rate output by noise-free runs under the commands now in
+        force (specific force, AC amplitude, bias; `_calibrate_by_runs`), as on a bench: the
+        constructor does it at zero specific force, and under 1 g midos_gyro's open-loop
+        scale factor is 5e-4 (right side up) to 9 % (upside down) off that (the drive
+        resonance moves with the mass's sag), so a node calibrates again under its gravity. Other drive modes: nothing to do."""
+        if self.drive_mode == 'open_loop':
+            self._calibrate_by_runs()
+
+    def _set_calibration(self, sf: float, R: complex) -> None:
+        """The rate output's scale factor and demodulation phasor, and the output variance:
+        every source of the budget reaches the output as sense motion over the rate response
+        X |S| (`budget_from_response`), so the variance goes as 1 / SF^2 (exact for an
+        open-loop drive at the lock frequency; off it the band's shape is the lock's)."""
+        sf_closed, variance_closed = self._calibration_base[:2]
+        self.scale_factor = sf
+        self.rate_variance = variance_closed * (sf_closed / sf) ** 2
+        self._p[gl.P_SF] = sf
+        self._p[gl.P_RR], self._p[gl.P_RI] = R.real, R.imag
 
     def _calibrate_by_runs(self) -> None:
         """open_loop: the scale factor and demodulation phase that make the rate output read a
         rate, from two noise-free runs of this device from rest at +-W about the rate axis
         (W = CALIBRATION_RATE of full scale, well inside the sense's linear range; the
-        difference cancels the quadrature and the W^2 terms), at zero specific force, the
-        output averaged over the last fifth of each. The linearised forced response misses
+        difference cancels the quadrature and the W^2 terms), under this simulator's specific
+        force, AC amplitude and bias, the output averaged over the last fifth of each. The linearised forced response misses
         the steady state: the parallel-plate force's spring depends on the drive amplitude
         and moves the resonance by a fraction of its bandwidth (midos_gyro at 0.05 V: 26 deg
         and 9 %), which an open-loop drive, unlike the PLL, does not follow. Each run lasts
@@ -305,6 +324,9 @@ class GyroSimulator:
                 'linearised calibration, which misses the drive\'s softening with amplitude')
         twin = GyroSimulator(self.device, drive_mode='open_loop', output_rate=self.output_rate,
                              bandwidth=self.bandwidth, noise=False, calibrate=False)
+        twin.set_specific_force(self._c[gl.C_FORCE:gl.C_FORCE + 3])
+        twin.set_drive_voltage(self._c[gl.C_VDRIVE])
+        twin.set_drive_bias(self._c[gl.C_VDC])
         n = int(np.ceil(duration * self.output_rate))
         keep = max(n // 5, 1)
         w_cal = CALIBRATION_RATE * self.full_scale
@@ -329,10 +351,8 @@ class GyroSimulator:
         if not (np.isfinite(g) and abs(g) > 0):
             raise DeviceError('gyro.rate_axis: the open-loop drive moves the sense coordinate '
                               'by no rate about it (the calibration read 0)')
-        self.scale_factor *= abs(g)
-        R = complex(self._p[gl.P_RR], self._p[gl.P_RI]) * g / abs(g)
-        self._p[gl.P_SF] = self.scale_factor
-        self._p[gl.P_RR], self._p[gl.P_RI] = R.real, R.imag
+        sf_linear, r_linear = self._calibration_base[2:]       # the twin's calibration
+        self._set_calibration(sf_linear * abs(g), r_linear * g / abs(g))
 
     def _settling_time(self) -> tuple[float, str]:
         """(time constant [s], what it is) of the slowest transient of an open-loop run from
