@@ -255,9 +255,9 @@ class McapRecorder:
         ``qos_yaml`` is the ``offered_qos_profiles`` string (default: reliable, volatile,
         keep_last 10); an ``rclpy.qos.QoSProfile`` is converted.  ``definition`` (schema
         encoding, schema text, topic_type_hash) is what to write as another file holds it;
-        by default the installed ``.msg`` files give them.  Registering the same topic again with the same
-        type is a no-op; with another type it raises ``ValueError``.  Raises
-        ``MessageDefinitionNotFoundError`` if the type's ``.msg`` cannot be found.
+        by default the installed ``.msg`` files give them.  Registering the same topic
+        again with the same type is a no-op; with another type it raises ``ValueError``.
+        Raises ``MessageDefinitionNotFoundError`` if the type's ``.msg`` cannot be found.
         """
         if not isinstance(topic, str) or not topic:
             raise ValueError(f'topic must be a non-empty str; got {topic!r}')

@@ -286,7 +286,8 @@ class GyroSimulator:
         force (specific force, AC amplitude, bias; `_calibrate_by_runs`), as on a bench: the
         constructor does it at zero specific force, and under 1 g midos_gyro's open-loop
         scale factor is 5e-4 (right side up) to 9 % (upside down) off that (the drive
-        resonance moves with the mass's sag), so a node calibrates again under its gravity. Other drive modes: nothing to do."""
+        resonance moves with the mass's sag), so a node calibrates again under its gravity.
+        Other drive modes: nothing to do."""
         if self.drive_mode == 'open_loop':
             self._calibrate_by_runs()
 
@@ -306,10 +307,11 @@ class GyroSimulator:
         rate, from two noise-free runs of this device from rest at +-W about the rate axis
         (W = CALIBRATION_RATE of full scale, well inside the sense's linear range; the
         difference cancels the quadrature and the W^2 terms), under this simulator's specific
-        force, AC amplitude and bias, the output averaged over the last fifth of each. The linearised forced response misses
-        the steady state: the parallel-plate force's spring depends on the drive amplitude
-        and moves the resonance by a fraction of its bandwidth (midos_gyro at 0.05 V: 26 deg
-        and 9 %), which an open-loop drive, unlike the PLL, does not follow. Each run lasts
+        force, AC amplitude and bias, the output averaged over the last fifth of each. The
+        linearised forced response misses the steady state: the parallel-plate force's
+        spring depends on the drive amplitude and moves the resonance by a fraction of its
+        bandwidth (midos_gyro at 0.05 V, 1.4 um: 31 deg of demodulation phase), which an
+        open-loop drive, unlike the PLL, does not follow. Each run lasts
         CALIBRATION_TAUS of the slowest transient (`_settling_time`): 2 x 1.36 s of
         simulated time for midos_gyro, ~0.15 s of wall time; more than CALIBRATION_MAX_S is
         refused by name."""
