@@ -211,10 +211,35 @@ def test_zero_rate_noise_matches_the_budget(source):
     # 15 % (issue 3): 1.5 s of a 100 Hz-wide output holds ~300 independent samples, so the
     # standard deviation itself scatters by ~4 %.
     assert np.std(s.rate) == pytest.approx(expected, rel=0.15)
-    # The published variance integrates the density through the filter; the density is not
-    # quite flat over the band (the rate response at f_d +- f): 1.5e-3 (thermomechanical)
-    # and 4.3e-3 (readout) below the flat density's n^2 ENBW. Tolerance 1e-2.
-    assert sim.rate_variance == pytest.approx(expected ** 2, rel=1e-2, abs=0)
+    # The published variance integrates the output's PSD through the filter: for white
+    # sideband noise (readout) that is n(0)^2 ENBW, measured within 2e-5 (the tail beyond
+    # half the output rate): tolerance 1e-3; the Brownian sidebands vary over the band (the
+    # sense response at f_d +- f), 5.9e-3 above it: tolerance 1e-2.
+    assert sim.rate_variance == pytest.approx(
+        expected ** 2, rel=1e-3 if source == 'readout' else 1e-2, abs=0)
+
+
+def test_near_mode_matching_the_published_variance_is_the_outputs():
+    """A sense damper (Q_s ~ 2000) and a 36 V sense bias put the sense mode 23 Hz from the
+    drive, inside the 100 Hz band: the Brownian sidebands peak at the split, and the
+    output's variance is 15 times the flat n(0)^2 ENBW. The published variance integrates
+    the output PSD: measured within 3 % in two 30 s runs (a record holds ~150 independent
+    stretches of the peak's 0.2 s correlation, so the variance scatters by ~12 %): tolerance
+    35 %. Before it was 0.32 of the measured one, and 3.1 times it with the input-referred
+    density integrated instead."""
+    data = midos_data()
+    data['gyro']['sense']['dc_bias'] = 36.0
+    damping = [[0.0] * 6 for _ in range(6)]
+    damping[1][1] = 4.146e-7
+    data.setdefault('bushings', []).append({
+        'name': 'sense_damper', 'point': [0.0, 0.0, 1.0e-5],
+        'stiffness': [[0.0] * 6 for _ in range(6)], 'damping': damping})
+    sim = GyroSimulator(device_from_dict(data), seed=1)
+    sim.run(1.0)
+    s = sim.run(30.0)
+    flat = sim.budget.rate_noise_density_rad_s_rthz ** 2 * ENBW_BUTTER4 * sim.bandwidth
+    assert sim.rate_variance > 5 * flat
+    assert np.var(s.rate) == pytest.approx(sim.rate_variance, rel=0.35)
 
 
 def test_brownian_rate_noise_does_not_depend_on_the_step():

@@ -267,11 +267,15 @@ def drive_at_amplitude(dyn: Dynamics, y_eq, volts, J, motion, amplitude: float, 
     f_eq = dyn(y_eq, volts)
     dc = np.zeros(12)
     second = np.zeros(12, complex)
-    for _ in range(HARMONIC_ITERATIONS):
+
+    def remainder():
         orbit = y_eq + dc + first + (second[None, :] * e2[:, None]).real
-        r = np.array([dyn(y, volts) for y in orbit]) - f_eq - (orbit - y_eq) @ J.T
+        return np.array([dyn(y, volts) for y in orbit]) - f_eq - (orbit - y_eq) @ J.T
+    for _ in range(HARMONIC_ITERATIONS):
+        r = remainder()
         dc = np.linalg.solve(-J, r.mean(axis=0))
         second = np.linalg.solve(2j * w * np.eye(12) - J, 2 * (r * e2.conj()[:, None]).mean(0))
+    r = remainder()                                 # along the orbit with its last harmonics
     c1 = 2 * (r[:, 6 + i_d] * e1.conj()).mean()     # r_d = Re(c1 e^{j theta}), z = X cos
     out = J.copy()
     out[6 + i_d, i_d] += c1.real / amplitude

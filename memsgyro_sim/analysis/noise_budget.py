@@ -161,11 +161,13 @@ def budget_from_response(dyn: Dynamics, resp: GyroResponse, bandwidth_hz: float,
 
 def output_variance(dyn: Dynamics, resp: GyroResponse, bandwidth_hz: float, order: int,
                     f_max_hz: float, **sources) -> float:
-    """Variance [(rad/s)^2] of the rate output: int_0^f_max n_rate(f)^2 |H(f)|^2 df with H
-    the order-n Butterworth low-pass of corner bandwidth_hz, |H|^2 = 1 / (1 + (f/B)^2n)
-    (`rate_noise_psd`). For a flat density it is n^2 ENBW; near mode matching the density
-    has a peak (or a notch) at the mode split, which the grid resolves: geometric from 1e-9
-    B, and refined about |f_s - f_d| over 1e-3 to 1e3 times the sense half-bandwidth."""
+    """Variance [(rad/s)^2] of the rate output I / SF: int_0^f_max n_rate(f)^2 (R(f) /
+    R(0))^2 |H(f)|^2 df, the sidebands' noise over the scale factor R(0) = SF (n_rate, the
+    input-referred density of `rate_noise_psd`, is that noise over the rate response R(f)),
+    H the order-n Butterworth low-pass of corner bandwidth_hz, |H|^2 = 1 / (1 + (f/B)^2n).
+    For white sideband noise it is n(0)^2 ENBW; near mode matching the Brownian noise has a
+    peak at the split, which the grid resolves: geometric from 1e-9 B, and refined about
+    |f_s - f_d| over 1e-3 to 1e3 times the sense half-bandwidth."""
     split = abs(resp.sense_mode_frequency - resp.drive_frequency)
     half = resp.sense_mode_frequency / (2 * resp.sense_q)
     around = split + half * np.r_[-np.geomspace(1e3, 1e-3, VARIANCE_POINTS // 4), 0.0,
@@ -173,7 +175,10 @@ def output_variance(dyn: Dynamics, resp: GyroResponse, bandwidth_hz: float, orde
     f = np.unique(np.r_[0.0, np.geomspace(1e-9 * bandwidth_hz, f_max_hz, VARIANCE_POINTS),
                         around[(around > 0) & (around < f_max_hz)]])
     n2 = sum(rate_noise_psd(dyn, resp, f, **sources).values())
-    return float(np.trapezoid(n2 / (1 + (f / bandwidth_hz) ** (2 * order)), f))
+    x = gyro_config(dyn.model.device).drive.amplitude_setpoint
+    response = resp.rate_response(f, x)
+    gain = (response / response[0]) ** 2               # output- over input-referred
+    return float(np.trapezoid(n2 * gain / (1 + (f / bandwidth_hz) ** (2 * order)), f))
 
 
 def check_bandwidth(cfg, bandwidth_hz) -> float:
