@@ -447,8 +447,8 @@ def test_a_vacuum_packaged_drive_locks_as_fast_and_reads_the_rate(pressure):
     1 um, beyond the 20 bandwidths, 0.2 Hz, it was limited to), and the AGC brakes an
     overshoot with an antiphase drive instead of waiting out tau = 2 Q / w (33 s, 470 s) at
     0 V. Before, it never locked and read -1.06 to +1.0 for 1 rad/s. Measured: locked at
-    0.121 s, 0.99961 rad/s (the linearised scale factor's -3.9e-4, docs/noise.md): the
-    lock time of the nominal device (0.15 s) and its 1e-3."""
+    0.121 s, 1 - 2e-8 rad/s (with the lock at the drive's amplitude, c848250): the lock
+    time of the nominal device (0.15 s) and 1e-4."""
     data = midos_data()
     data['environment']['pressure'] = pressure
     sim = GyroSimulator(device_from_dict(data), seed=0, noise=False)
@@ -457,7 +457,28 @@ def test_a_vacuum_packaged_drive_locks_as_fast_and_reads_the_rate(pressure):
     assert s.locked[-1]
     mean, s = settle_mean(sim, 0.1, 0.05)
     assert s.locked.all()
-    assert mean['rate'] == pytest.approx(1.0, rel=1e-3, abs=0)
+    assert mean['rate'] == pytest.approx(1.0, rel=1e-4, abs=0)
+
+
+@pytest.mark.parametrize('pressure, dz', [(1.333, -2e-6), (1.333, 2e-6), (1e-2, -1.5e-6)])
+def test_the_drive_locks_from_a_displaced_start(pressure, dz):
+    """Released from the drive displaced by 1.5-2 um, the mass rings in antiphase to the NCO
+    at first: a negative V_ac would pump that ringing, so the AGC brakes only a motion in
+    phase; and below the PLL's gate the NCO returns to its start frequency. Before, the
+    drive died at -2 um (1.5 nm at a frozen 1956.7 Hz) and ran to the PLL's rail at 1e-2 Pa.
+    Measured: locked by 0.134 s, 1 rad/s to 3e-7: tolerances 0.15 s (the lock time from
+    rest) and 1e-4."""
+    data = midos_data()
+    data['environment']['pressure'] = pressure
+    sim = GyroSimulator(device_from_dict(data), seed=0, noise=False)
+    sim.set_frame_rate([1.0, 0.0, 0.0])
+    y = sim.state
+    y[5] += dz
+    sim.reset(y)
+    assert sim.run(LOCK_TIME_S).locked[-1]
+    mean, s = settle_mean(sim, 0.1, 0.05)
+    assert s.locked.all()
+    assert mean['rate'] == pytest.approx(1.0, rel=1e-4, abs=0)
 
 
 OPEN_LOOP_SETTLE_S = 1.5       # 13 drive envelope time constants 2 Q_d / w_d (0.113 s)

@@ -43,10 +43,11 @@ class DriveConfig(StrictModel):
         'resonance and AGC holds the amplitude; open_loop: fixed frequency and AC amplitude; '
         'direct: the drive voltage is applied as commanded. The rate output is calibrated at '
         'the file\'s operating point: closed_loop at the set-point amplitude at the lock; '
-        'open_loop by noise-free runs at its frequency and AC amplitude (gyro_node and '
-        'memsgyro simulate: under their gravity, as midos_gyro\'s open-loop scale factor '
-        'moves by up to 9 % with it; runs longer than 300 s, a drive Q above ~1.5e5, are '
-        'refused); direct as '
+        'open_loop by noise-free runs at its frequency, AC amplitude and bias (gyro_node '
+        'and memsgyro simulate: under their gravity, as midos_gyro\'s open-loop scale factor '
+        'moves by up to 9 % with it; a drive voltage or bias set at launch or later moves '
+        'the output with it; runs longer than 300 s, a drive Q above ~1.5e5, are refused); '
+        'direct as '
         'closed_loop, so it reads the rate only for a drive at the set-point amplitude at '
         'resonance. The noise budget (memsgyro mdr) is closed_loop\'s')
     source: str = Field('drive', description='voltage source of the drive electrodes')

@@ -49,8 +49,9 @@ class GyroRun:
             gravity=gravity, timeout=command_timeout, on_timeout=on_timeout,
             signed_drive_voltage=sim.drive_mode == 'direct')
         # An open-loop gyro is calibrated under the gravity the gate has just applied, as on
-        # a bench (midos_gyro's moves by 9 % upside down); before the messages take
-        # its variance and the recording its metadata (written at start).
+        # a bench (midos_gyro's moves by 9 % upside down), with the device file's drive (set-
+        # points applied later move the output); before the messages take its variance and
+        # the recording its metadata (written at start).
         sim.calibrate()
         # Unmeasured axes: the square of the largest frame rate accepted (messages.py).
         self.out = OutputMessages(frame_id, sim.rate_axis, sim.rate_variance,

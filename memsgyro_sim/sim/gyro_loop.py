@@ -21,7 +21,9 @@ electronics run at the step rate:
   tau X' = G V_ac - X: s^2 + (1 + G Kp') / tau s + G Ki' / tau with the same placement;
   conditional integration (no windup) and the limits -supply <= V_ac <= supply: a negative
   V_ac drives in antiphase and brakes an overshoot, which a high-Q drive (tau = 32 s at
-  Q 2e5) would otherwise wait out at V_ac = 0;
+  Q 2e5) would otherwise wait out at V_ac = 0; only while the motion is in phase with the
+  NCO (2 LPF(z cos phi) > 0), since in antiphase it would pump the motion; below the PLL's
+  gate the NCO goes back to its start frequency, so that it does not stay at a rail;
 - sense demodulator: I = 2 LPF(y r_I), Q = 2 LPF(y r_Q) with r_I = Re(R e^{j phi}) and
   r_Q = Re(j R e^{j phi}), R the unit phasor of the Coriolis response, so that I / SF is
   the rate (`gyro_response`).
@@ -186,11 +188,17 @@ def gyro_loop(y, s, fr, zd, zs, p, c, vbase, vtab, dev, prop, y_ref, phi_stage, 
                     s[S_PLL] += e * h
                     w_new = p[P_WC] + p[P_KP_PLL] * e + p[P_KI_PLL] * s[S_PLL]
                     s[S_W] = min(max(w_new, p[P_WC] - p[P_WDEV]), p[P_WC] + p[P_WDEV])
+                else:                           # no motion to lock to: back to the start
+                    s[S_PLL] = 0.0
+                    s[S_W] = p[P_WC]
                 err = (p[P_XSET] - amp) / p[P_XSET]
                 v = p[P_KP_AGC] * err + p[P_KI_AGC] * s[S_AGC]
-                if not ((v >= c[C_VDRIVE] and err > 0.0) or (v <= -c[C_VDRIVE] and err < 0.0)):
+                # A negative V_ac brakes only a motion in phase with the NCO (in antiphase it
+                # would pump it, and the PLL's detector has the wrong sign there too).
+                low = -c[C_VDRIVE] if s[S_DI] > 0.0 else 0.0
+                if not ((v >= c[C_VDRIVE] and err > 0.0) or (v <= low and err < 0.0)):
                     s[S_AGC] += err * h
-                s[S_VAC] = min(max(v, -c[C_VDRIVE]), c[C_VDRIVE])
+                s[S_VAC] = min(max(v, low), c[C_VDRIVE])
             else:
                 s[S_VAC] = c[C_VDRIVE] if p[P_MODE] == MODE_OPEN else 0.0
             # Synchronous demodulation of the sense pick-off.
