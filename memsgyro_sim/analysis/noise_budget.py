@@ -106,15 +106,13 @@ def element_input_maps(dyn: Dynamics, y: np.ndarray, volts: np.ndarray) -> np.nd
     return out
 
 
-def rate_noise_psd(dyn: Dynamics, resp: GyroResponse, f_hz: np.ndarray,
-                   thermomechanical: bool = True, readout: bool = True,
-                   drive_voltage: bool = False) -> dict:
-    """{source: n_rate(f)^2}, the one-sided rate-noise PSD [(rad/s)^2/Hz] of each source at
-    the baseband frequencies f_hz: (S_s(f_d + f) + S_s(f_d - f)) over the rate response at
-    f, squared (module docstring), at the set-point amplitude."""
+def sideband_psd(dyn: Dynamics, resp: GyroResponse, f_hz: np.ndarray,
+                 thermomechanical: bool = True, readout: bool = True,
+                 drive_voltage: bool = False) -> dict:
+    """{source: S_s(f_d + f) + S_s(f_d - f)}, each source's sense-displacement PSD [m^2/Hz]
+    at both sidebands of the baseband frequencies f_hz (module docstring)."""
     cfg = gyro_config(dyn.model.device)
     model: DeviceModel = dyn.model
-    amplitude = cfg.drive.amplitude_setpoint
     f = np.asarray(f_hz, float)
     w = 2 * np.pi * f
     h = resp.sense_rows(np.r_[resp.omega + w, resp.omega - w])      # upper, lower sideband
@@ -132,9 +130,18 @@ def rate_noise_psd(dyn: Dynamics, resp: GyroResponse, f_hz: np.ndarray,
     if drive_voltage:
         psd['drive_voltage'] = (np.abs(h @ resp.b_drive) ** 2
                                 * cfg.noise.drive_voltage_density ** 2)
-    response = resp.rate_response(f, amplitude)
-    return {k: (np.maximum(v, 0.0)[:f.size] + np.maximum(v, 0.0)[f.size:]) / response ** 2
+    return {k: np.maximum(v, 0.0)[:f.size] + np.maximum(v, 0.0)[f.size:]
             for k, v in psd.items()}
+
+
+def rate_noise_psd(dyn: Dynamics, resp: GyroResponse, f_hz: np.ndarray,
+                   **sources) -> dict:
+    """{source: n_rate(f)^2}, the one-sided input-referred rate-noise PSD [(rad/s)^2/Hz] of
+    each source at the baseband frequencies f_hz: `sideband_psd` over the rate response at
+    f, squared (module docstring), at the set-point amplitude."""
+    amplitude = gyro_config(dyn.model.device).drive.amplitude_setpoint
+    response = resp.rate_response(np.asarray(f_hz, float), amplitude)
+    return {k: v / response ** 2 for k, v in sideband_psd(dyn, resp, f_hz, **sources).items()}
 
 
 def budget_from_response(dyn: Dynamics, resp: GyroResponse, bandwidth_hz: float,
@@ -149,8 +156,8 @@ def budget_from_response(dyn: Dynamics, resp: GyroResponse, bandwidth_hz: float,
     # this grid integrates the resulting f^2 growth of the density to ~1e-4.
     f = np.r_[0.0, np.geomspace(1e-9 * bandwidth_hz, bandwidth_hz, BAND_POINTS)]
     density, band_mdr = {}, {}
-    for k, n2 in rate_noise_psd(dyn, resp, f, thermomechanical, readout,
-                                drive_voltage).items():
+    for k, n2 in rate_noise_psd(dyn, resp, f, thermomechanical=thermomechanical,
+                                readout=readout, drive_voltage=drive_voltage).items():
         density[k] = float(np.sqrt(n2[0]))
         band_mdr[k] = float(np.sqrt(np.trapezoid(n2, f)))
     total = float(np.sqrt(sum(d * d for d in density.values())))
@@ -161,10 +168,10 @@ def budget_from_response(dyn: Dynamics, resp: GyroResponse, bandwidth_hz: float,
 
 def output_variance(dyn: Dynamics, resp: GyroResponse, bandwidth_hz: float, order: int,
                     f_max_hz: float, **sources) -> float:
-    """Variance [(rad/s)^2] of the rate output I / SF: int_0^f_max n_rate(f)^2 (R(f) /
-    R(0))^2 |H(f)|^2 df, the sidebands' noise over the scale factor R(0) = SF (n_rate, the
-    input-referred density of `rate_noise_psd`, is that noise over the rate response R(f)),
-    H the order-n Butterworth low-pass of corner bandwidth_hz, |H|^2 = 1 / (1 + (f/B)^2n).
+    """Variance [(rad/s)^2] of the rate output I / SF: int_0^f_max S(f) / SF^2 |H(f)|^2 df,
+    S the sidebands' noise (`sideband_psd`) over the scale factor (the input-referred
+    `rate_noise_psd` is that noise over the rate response at f instead), H the order-n
+    Butterworth low-pass of corner bandwidth_hz, |H|^2 = 1 / (1 + (f/B)^2n).
     For white sideband noise it is n(0)^2 ENBW; near mode matching the Brownian noise has a
     peak at the split, which the grid resolves: geometric from 1e-9 B, and refined about
     |f_s - f_d| over 1e-3 to 1e3 times the sense half-bandwidth."""
@@ -174,11 +181,9 @@ def output_variance(dyn: Dynamics, resp: GyroResponse, bandwidth_hz: float, orde
                                   np.geomspace(1e-3, 1e3, VARIANCE_POINTS // 4)]
     f = np.unique(np.r_[0.0, np.geomspace(1e-9 * bandwidth_hz, f_max_hz, VARIANCE_POINTS),
                         around[(around > 0) & (around < f_max_hz)]])
-    n2 = sum(rate_noise_psd(dyn, resp, f, **sources).values())
-    x = gyro_config(dyn.model.device).drive.amplitude_setpoint
-    response = resp.rate_response(f, x)
-    gain = (response / response[0]) ** 2               # output- over input-referred
-    return float(np.trapezoid(n2 * gain / (1 + (f / bandwidth_hz) ** (2 * order)), f))
+    sf = resp.scale_factor(gyro_config(dyn.model.device).drive.amplitude_setpoint)
+    n2 = sum(sideband_psd(dyn, resp, f, **sources).values()) / sf ** 2
+    return float(np.trapezoid(n2 / (1 + (f / bandwidth_hz) ** (2 * order)), f))
 
 
 def check_bandwidth(cfg, bandwidth_hz) -> float:
